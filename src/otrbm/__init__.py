@@ -1,0 +1,22 @@
+"""otrbm: rule-based myocardial fibres for biventricular hearts with outflow tracts.
+
+Implements Doste et al. (2019), "A rule-based method to model myocardial fiber
+orientation in cardiac biventricular geometries with outflow tracts", with its
+baselines, comparison tools and electrophysiology. Units: millimetres, milliseconds.
+"""
+
+from .errors import LabelError, MeshError, MeshFormatError, OtrbmError, ParameterError, SolverError
+from .mesh import Mesh
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Mesh",
+    "OtrbmError",
+    "MeshError",
+    "LabelError",
+    "MeshFormatError",
+    "SolverError",
+    "ParameterError",
+    "__version__",
+]

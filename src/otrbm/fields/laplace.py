@@ -1,0 +1,253 @@
+"""P1 finite-element Laplace–Dirichlet solves on tetrahedral meshes.
+
+:func:`stiffness` assembles K_ij = ∫ ∇φ_i·∇φ_j over all or a subset of the
+tetrahedra, vectorised (edge contributions in chunks, so memory stays linear and
+small); the diagonal is set to minus the off-diagonal row sum, so rows sum to
+exactly zero. :class:`LaplaceOperator` assembles once per (sub)domain and solves
+any number of Dirichlet problems on it, reusing the AMG hierarchy whenever the
+set of Dirichlet nodes repeats. Nodes not fixed have natural (zero-flux)
+conditions; on a subdomain that includes the cut between subdomains.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import LabelError, SolverError
+from ..mesh.topology import TET_EDGES
+from .solvers import Solve, make_solver
+
+_CHUNK = 1_000_000  # tets per assembly chunk
+
+
+def gradient_components(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Basis-function gradients stored component-major, ``G[k, m, i] = ∂φ_i/∂x_k`` on tet m.
+
+    Returns ``(G (3, M, 4) in 1/mm, volumes (M,) in mm³)``. Raises on zero-volume tets.
+    """
+    X, Y, Z = (points[:, k][tets] for k in range(3))  # (M, 4) each
+    ax, ay, az = X[:, 1] - X[:, 0], Y[:, 1] - Y[:, 0], Z[:, 1] - Z[:, 0]
+    bx, by, bz = X[:, 2] - X[:, 0], Y[:, 2] - Y[:, 0], Z[:, 2] - Z[:, 0]
+    cx, cy, cz = X[:, 3] - X[:, 0], Y[:, 3] - Y[:, 0], Z[:, 3] - Z[:, 0]
+    r1 = (by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx)  # b x c
+    r2 = (cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax)  # c x a
+    r3 = (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)  # a x b
+    det = ax * r1[0] + ay * r1[1] + az * r1[2]
+    if np.any(det == 0):
+        raise SolverError(f"{int(np.sum(det == 0))} tetrahedra have zero volume; run `otrbm check` and remesh")
+    inv = 1.0 / det
+    G = np.empty((3, len(tets), 4))
+    for k in range(3):
+        G[k, :, 1] = r1[k] * inv
+        G[k, :, 2] = r2[k] * inv
+        G[k, :, 3] = r3[k] * inv
+        G[k, :, 0] = -(G[k, :, 1] + G[k, :, 2] + G[k, :, 3])
+    return G, np.abs(det) / 6.0
+
+
+def barycentric_gradients(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients of the four P1 basis functions per tet and the unsigned volumes.
+
+    Returns ``(grads (M, 4, 3) in 1/mm, volumes (M,) in mm³)`` (a strided view of
+    :func:`gradient_components`).
+    """
+    G, vol = gradient_components(points, tets)
+    return G.transpose(1, 2, 0), vol
+
+
+def _edge_values(G: np.ndarray, vol: np.ndarray, conductivity: np.ndarray | None) -> np.ndarray:
+    """Per-tet edge entries ``vol · ∇φ_a · D ∇φ_b`` for the six edges, shape (M, 6)."""
+    m = G.shape[1]
+    vals = np.empty((m, 6))
+    D = None if conductivity is None else np.asarray(conductivity, dtype=np.float64)
+    for e, (a, b) in enumerate(TET_EDGES):
+        if D is None or D.ndim == 1:
+            v = G[0][:, a] * G[0][:, b] + G[1][:, a] * G[1][:, b] + G[2][:, a] * G[2][:, b]
+            if D is not None:
+                v = v * D
+        else:
+            v = sum(G[k][:, a] * D[:, k, l] * G[l][:, b] for k in range(3) for l in range(3))
+        vals[:, e] = v * vol
+    return vals
+
+
+def stiffness(points: np.ndarray, tets: np.ndarray, conductivity: np.ndarray | None = None) -> sp.csr_matrix:
+    """Assemble the P1 stiffness matrix (N × N CSR, N = len(points)).
+
+    ``conductivity`` is optional per-tet (M,) scalars or (M, 3, 3) symmetric tensors
+    D (mm²/ms or dimensionless); the matrix is then ∫ ∇φ_i·D∇φ_j. Off-diagonal
+    entries are summed per edge; the diagonal is minus the row sum, so rows sum
+    to zero exactly. Rows of nodes not referenced by ``tets`` are empty.
+    """
+    n = len(points)
+    idx = np.int32 if n < 2**31 - 1 else np.int64
+    rows, cols, data = [], [], []
+    for start in range(0, len(tets), _CHUNK):
+        t = tets[start : start + _CHUNK]
+        G, vol = gradient_components(points, t)
+        cond = None if conductivity is None else np.asarray(conductivity)[start : start + _CHUNK]
+        vals = _edge_values(G, vol, cond).ravel()
+        i, j = t[:, TET_EDGES[:, 0]].ravel(), t[:, TET_EDGES[:, 1]].ravel()
+        rows.append(np.minimum(i, j).astype(idx))
+        cols.append(np.maximum(i, j).astype(idx))
+        data.append(vals)
+    lo, hi, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(data)
+    del rows, cols, data
+    upper = sp.coo_matrix((v, (lo, hi)), shape=(n, n)).tocsr()  # sums duplicate edges
+    del lo, hi, v
+    off = (upper + upper.T).tocsr()
+    K = off + sp.diags(-np.asarray(off.sum(axis=1)).ravel(), format="csr")
+    K = K.tocsr()
+    K.sort_indices()
+    return K
+
+
+@dataclass(frozen=True)
+class LaplaceSolution:
+    """A solved Laplace–Dirichlet problem."""
+
+    values: np.ndarray  # (N,) nodal values; ``fill`` outside the (sub)domain
+    domain_nodes: np.ndarray  # nodes of the (sub)domain
+    iterations: int
+    residual: float
+    method: str
+    seconds: float
+
+
+Dirichlet = Sequence[tuple[np.ndarray, float | np.ndarray]]
+
+
+class LaplaceOperator:
+    """Stiffness matrix of a (sub)domain, assembled once, and its Dirichlet solves.
+
+    Parameters
+    ----------
+    points, tets : the mesh (mm).
+    tet_mask : optional boolean mask or index array selecting the subdomain's tets.
+    solver : ``"auto"``, ``"amg"``, ``"direct"`` or ``"cg"`` (see :mod:`otrbm.fields.solvers`).
+    tol : relative residual tolerance of iterative solves.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        tets: np.ndarray,
+        tet_mask: np.ndarray | None = None,
+        solver: str = "auto",
+        tol: float = 1e-10,
+        conductivity: np.ndarray | None = None,
+    ) -> None:
+        t0 = time.perf_counter()
+        self.n = len(points)
+        sub = tets if tet_mask is None else tets[tet_mask]
+        if len(sub) == 0:
+            raise LabelError("the subdomain has no tetrahedra. Fix: check the labels that define it")
+        cond = conductivity if conductivity is None or tet_mask is None else np.asarray(conductivity)[tet_mask]
+        self.domain_nodes = np.flatnonzero(np.bincount(sub.reshape(-1), minlength=self.n))
+        self.K = stiffness(points, sub, cond)
+        self.solver = solver
+        self.tol = tol
+        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, sp.csr_matrix, Solve, str]] = {}
+        self.assembly_seconds = time.perf_counter() - t0
+        self.setup_seconds = 0.0
+
+    def _prepare(self, fixed: np.ndarray):
+        key = hashlib.blake2b(fixed.tobytes(), digest_size=16).digest()
+        if key not in self._cache:
+            t0 = time.perf_counter()
+            is_fixed = np.zeros(self.n, dtype=bool)
+            is_fixed[fixed] = True
+            in_domain = np.zeros(self.n, dtype=bool)
+            in_domain[self.domain_nodes] = True
+            free = np.flatnonzero(in_domain & ~is_fixed)
+            Kf = self.K[free][:, free].tocsr()
+            Kfd = self.K[free][:, fixed].tocsr()
+            _require_anchored(Kf, Kfd)
+            solve, method = make_solver(Kf, self.solver, self.tol)
+            self._cache[key] = (free, Kfd, Kf, solve, method)
+            self.setup_seconds += time.perf_counter() - t0
+        return self._cache[key]
+
+    def solve(self, dirichlet: Dirichlet, fill: float = 0.0) -> LaplaceSolution:
+        """Solve ∇²u = 0 with ``dirichlet = [(nodes, value), ...]`` (later entries win on overlap).
+
+        Every connected part of the (sub)domain needs at least one Dirichlet node,
+        otherwise the problem is singular and :class:`SolverError` is raised.
+        """
+        nodes_all, vals_all = [], []
+        for nodes, value in dirichlet:
+            nodes = np.asarray(nodes, dtype=np.int64).reshape(-1)
+            if len(nodes) == 0:
+                raise LabelError("a Dirichlet node set is empty. Fix: check the tag that defines it")
+            nodes_all.append(nodes)
+            vals_all.append(np.broadcast_to(np.asarray(value, dtype=np.float64), nodes.shape))
+        if not nodes_all:
+            raise SolverError("a Laplace problem needs at least one Dirichlet node set")
+        nodes_cat = np.concatenate(nodes_all)
+        vals_cat = np.concatenate(vals_all)
+        # last occurrence wins: unique on the reversed arrays
+        rev_nodes = nodes_cat[::-1]
+        fixed, first = np.unique(rev_nodes, return_index=True)
+        fixed_vals = vals_cat[::-1][first]
+        keep = np.isin(fixed, self.domain_nodes, assume_unique=True)
+        fixed, fixed_vals = fixed[keep], fixed_vals[keep]
+        if len(fixed) == 0:
+            raise LabelError("no Dirichlet node lies in this subdomain. Fix: check the labels of the subdomain")
+        free, Kfd, Kf, solve, method = self._prepare(fixed)
+        u = np.full(self.n, fill, dtype=np.float64)
+        u[fixed] = fixed_vals
+        if len(free):
+            info = solve(-(Kfd @ fixed_vals))
+            u[free] = info.x
+            its, res, secs = info.iterations, info.residual, info.seconds
+        else:
+            its, res, secs = 0, 0.0, 0.0
+        if not np.all(np.isfinite(u[self.domain_nodes])):
+            raise SolverError(
+                "the Laplace solution is not finite: part of the domain has no Dirichlet condition. "
+                "Fix: make sure every connected part touches a tagged boundary"
+            )
+        return LaplaceSolution(u, self.domain_nodes, its, res, method, secs)
+
+
+def _require_anchored(Kf: sp.csr_matrix, Kfd: sp.csr_matrix) -> None:
+    """Raise when a connected part of the free nodes touches no Dirichlet node (singular system)."""
+    if Kf.shape[0] == 0:
+        return
+    ncomp, label = connected_components(Kf, directed=False)
+    touches = np.diff(Kfd.indptr) > 0
+    anchored = np.zeros(ncomp, dtype=bool)
+    anchored[label[touches]] = True
+    if not anchored.all():
+        bad = np.flatnonzero(~anchored[label])
+        raise SolverError(
+            f"{int((~anchored).sum())} connected part(s) of the domain ({len(bad)} nodes) touch no "
+            "Dirichlet boundary, so the Laplace problem has no unique solution. Fix: tag a boundary "
+            "in every part, or remove the disconnected pieces (`otrbm check` lists components)"
+        )
+
+
+def solve_laplace(
+    points: np.ndarray,
+    tets: np.ndarray,
+    dirichlet: Dirichlet,
+    tet_mask: np.ndarray | None = None,
+    solver: str = "auto",
+    tol: float = 1e-10,
+) -> LaplaceSolution:
+    """One-shot Laplace–Dirichlet solve (assembles, solves, discards the matrix)."""
+    return LaplaceOperator(points, tets, tet_mask, solver, tol).solve(dirichlet)
+
+
+def dirichlet_from_tags(mesh, values: dict[str, float]) -> list[tuple[np.ndarray, float]]:
+    """``[(nodes of tag, value), ...]`` for a ``{tag: value}`` dict, raising on missing tags."""
+    mesh.require(*values)
+    return [(mesh.nodes(name), float(v)) for name, v in values.items()]
+

@@ -1,0 +1,113 @@
+"""Sparse symmetric positive-definite solvers behind one small interface.
+
+A backend is a factory ``make(A, tol, maxiter) -> solve(b) -> SolveInfo``.
+Backends are registered by name in :data:`BACKENDS`; ``"auto"`` picks a direct
+factorisation for small systems and AMG-preconditioned CG otherwise. A
+distributed backend (e.g. PETSc through petsc4py) is added by registering one
+more factory; callers never change.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import SolverError
+
+#: below this many unknowns ``auto`` uses a direct factorisation (faster there)
+DIRECT_LIMIT = 6000
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """Result of one linear solve."""
+
+    x: np.ndarray
+    iterations: int
+    residual: float  # relative residual ||b - A x|| / ||b||
+    method: str
+    seconds: float
+
+
+Solve = Callable[[np.ndarray], SolveInfo]
+
+
+def _relres(A: sp.spmatrix, x: np.ndarray, b: np.ndarray) -> float:
+    nb = float(np.linalg.norm(b))
+    return float(np.linalg.norm(b - A @ x)) / nb if nb > 0 else float(np.linalg.norm(A @ x))
+
+
+def _direct(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
+    lu = spla.splu(A.tocsc())
+
+    def solve(b: np.ndarray) -> SolveInfo:
+        t = time.perf_counter()
+        x = lu.solve(b)
+        res = _relres(A, x, b)
+        if not np.isfinite(res) or res > max(tol, 1e-8) * 1e3:
+            raise SolverError(f"direct solve failed (relative residual {res:.2e}); the matrix may be singular")
+        return SolveInfo(x, 1, res, "direct", time.perf_counter() - t)
+
+    return solve
+
+
+def _krylov(A: sp.csr_matrix, M, tol: float, maxiter: int, name: str) -> Solve:
+    def solve(b: np.ndarray) -> SolveInfo:
+        t = time.perf_counter()
+        if not np.any(b):
+            return SolveInfo(np.zeros_like(b), 0, 0.0, name, 0.0)
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, info = spla.cg(A, b, rtol=tol, atol=0.0, maxiter=maxiter, M=M, callback=cb)
+        res = _relres(A, x, b)
+        if info != 0 or not np.isfinite(res) or res > tol * 10:
+            raise SolverError(
+                f"{name} did not converge: relative residual {res:.2e} after {count[0]} iterations "
+                f"(tolerance {tol:.0e}). Fix: check the mesh with `otrbm check`, or try solver='direct'"
+            )
+        return SolveInfo(x, count[0], res, name, time.perf_counter() - t)
+
+    return solve
+
+
+def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
+    import pyamg
+
+    smoother = ("gauss_seidel", {"sweep": "symmetric"})
+    ml = pyamg.smoothed_aggregation_solver(
+        A, symmetry="symmetric", max_coarse=500, presmoother=smoother, postsmoother=smoother
+    )
+    return _krylov(A, ml.aspreconditioner(cycle="V"), tol, maxiter, "cg+amg")
+
+
+def _jacobi_cg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
+    d = A.diagonal()
+    M = sp.diags(1.0 / d)
+    return _krylov(A, M, tol, maxiter, "cg+jacobi")
+
+
+BACKENDS: dict[str, Callable[[sp.csr_matrix, float, int], Solve]] = {
+    "direct": _direct,
+    "amg": _amg,
+    "cg": _jacobi_cg,
+}
+
+
+def make_solver(A: sp.spmatrix, method: str = "auto", tol: float = 1e-10, maxiter: int = 2000) -> tuple[Solve, str]:
+    """Prepare a solver for SPD matrix ``A`` (set-up done once). Returns ``(solve, method)``."""
+    A = sp.csr_matrix(A)
+    if method == "auto":
+        method = "direct" if A.shape[0] <= DIRECT_LIMIT else "amg"
+    if method not in BACKENDS:
+        raise SolverError(f"unknown solver {method!r}. Fix: use one of auto, {', '.join(BACKENDS)}")
+    if A.shape[0] == 0:
+        return (lambda b: SolveInfo(np.zeros(0), 0, 0.0, method, 0.0)), method
+    return BACKENDS[method](A, tol, maxiter), method

@@ -1,0 +1,266 @@
+"""The labelled tetrahedral mesh type.
+
+A :class:`Mesh` holds
+
+* ``points``: (N, 3) float64 coordinates in millimetres;
+* ``tets``: (M, 4) int64 node indices, positively oriented after :func:`otrbm.mesh.checks.check_mesh`;
+* ``faces``: (K, 3) boundary triangles, each with an integer ``face_tags`` entry;
+* ``tags``: name -> integer map for the face tags (canonical names in :mod:`otrbm.mesh.tags`);
+* ``point_sets``: name -> node indices for tags given as points (e.g. an apex);
+* ``point_data`` / ``cell_data`` (per tet) / ``face_data`` (per boundary face): named arrays.
+
+It is a plain dataclass over numpy arrays: no hidden state, copy with
+:meth:`Mesh.copy`, convert with :meth:`Mesh.to_meshio` / :meth:`Mesh.to_pyvista`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import LabelError, problem
+from .tags import CANONICAL_TAGS
+
+
+def _empty_faces() -> np.ndarray:
+    return np.zeros((0, 3), dtype=np.int64)
+
+
+def _empty_tags() -> np.ndarray:
+    return np.zeros(0, dtype=np.int32)
+
+
+@dataclass
+class Mesh:
+    """Labelled tetrahedral mesh (units: mm)."""
+
+    points: np.ndarray
+    tets: np.ndarray
+    faces: np.ndarray = field(default_factory=_empty_faces)
+    face_tags: np.ndarray = field(default_factory=_empty_tags)
+    tags: dict[str, int] = field(default_factory=dict)
+    point_sets: dict[str, np.ndarray] = field(default_factory=dict)
+    point_data: dict[str, np.ndarray] = field(default_factory=dict)
+    cell_data: dict[str, np.ndarray] = field(default_factory=dict)
+    face_data: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.points = np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 3)
+        self.tets = np.ascontiguousarray(self.tets, dtype=np.int64).reshape(-1, 4)
+        self.faces = np.ascontiguousarray(self.faces, dtype=np.int64).reshape(-1, 3)
+        self.face_tags = np.ascontiguousarray(self.face_tags, dtype=np.int32).reshape(-1)
+        if len(self.face_tags) != len(self.faces):
+            raise LabelError(
+                f"{len(self.faces)} boundary faces but {len(self.face_tags)} face tags. "
+                "Fix: give exactly one tag per face"
+            )
+        self.tags = {str(k): int(v) for k, v in self.tags.items()}
+        self.point_sets = {str(k): np.unique(np.asarray(v, dtype=np.int64)) for k, v in self.point_sets.items()}
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_tets(self) -> int:
+        return len(self.tets)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+    def __repr__(self) -> str:
+        names = ", ".join(self.tag_names()) or "none"
+        return f"Mesh({self.n_points} points, {self.n_tets} tets, {self.n_faces} boundary faces; tags: {names})"
+
+    # ---------------------------------------------------------------- geometry
+    def tet_volumes(self) -> np.ndarray:
+        """Signed tetrahedron volumes (mm³); positive for positively oriented tets."""
+        return signed_volumes(self.points, self.tets)
+
+    def volume(self) -> float:
+        """Total myocardial volume (mm³), orientation-independent."""
+        return float(np.abs(self.tet_volumes()).sum())
+
+    def edge_lengths(self) -> np.ndarray:
+        """Lengths (mm) of the unique edges."""
+        from .topology import unique_edges
+
+        e = unique_edges(self.tets)
+        return np.linalg.norm(self.points[e[:, 1]] - self.points[e[:, 0]], axis=1)
+
+    def face_areas(self, faces: np.ndarray | None = None) -> np.ndarray:
+        """Triangle areas (mm²) of ``faces`` (default: all boundary faces)."""
+        f = self.faces if faces is None else faces
+        p = self.points
+        return 0.5 * np.linalg.norm(np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]), axis=1)
+
+    # -------------------------------------------------------------------- tags
+    def tag_names(self) -> list[str]:
+        """Names of face tags and point sets, canonical ones first."""
+        names = list(dict.fromkeys([*self.tags, *self.point_sets]))
+        order = {n: i for i, n in enumerate(CANONICAL_TAGS)}
+        return sorted(names, key=lambda n: (order.get(n, len(order)), n))
+
+    def has_tag(self, name: str) -> bool:
+        """True when ``name`` exists and selects at least one node."""
+        return len(self.nodes(name, missing_ok=True)) > 0
+
+    def face_mask(self, name: str) -> np.ndarray:
+        """Boolean mask over boundary faces carrying tag ``name`` (all False if absent)."""
+        if name not in self.tags:
+            return np.zeros(self.n_faces, dtype=bool)
+        return self.face_tags == self.tags[name]
+
+    def faces_of(self, name: str) -> np.ndarray:
+        """Boundary triangles (k, 3) tagged ``name``."""
+        return self.faces[self.face_mask(name)]
+
+    def nodes(self, name: str, missing_ok: bool = False) -> np.ndarray:
+        """Sorted unique node indices of tag ``name`` (its faces and its point set)."""
+        parts = []
+        if name in self.tags:
+            parts.append(self.faces_of(name).reshape(-1))
+        if name in self.point_sets:
+            parts.append(self.point_sets[name])
+        if not parts:
+            if missing_ok:
+                return np.zeros(0, dtype=np.int64)
+            raise LabelError(
+                problem(
+                    f"tag {name!r} is missing",
+                    example=f"the mesh has {self.tag_names() or 'no tags'}",
+                    fix=f"label the mesh (otrbm label) or map your tags, e.g. --labels {name}=<number or name>",
+                )
+            )
+        return np.unique(np.concatenate(parts))
+
+    def require(self, *names: str) -> None:
+        """Raise :class:`LabelError` naming every tag in ``names`` that is missing or empty."""
+        missing = [n for n in names if not self.has_tag(n)]
+        if missing:
+            raise LabelError(
+                problem(
+                    f"required tag(s) missing or empty: {', '.join(missing)}",
+                    count=len(missing),
+                    example=f"the mesh has {self.tag_names() or 'no tags'}",
+                    fix="label the mesh with `otrbm label`, or map your own tags with "
+                    "--labels " + ",".join(f"{n}=<tag>" for n in missing),
+                )
+            )
+
+    def add_tag(self, name: str, faces: np.ndarray, data: dict[str, np.ndarray] | None = None) -> None:
+        """Append boundary ``faces`` with tag ``name`` (new tag number if needed)."""
+        if name not in self.tags:
+            used = set(self.tags.values())
+            number = CANONICAL_TAGS.get(name)
+            if number is None or number in used:
+                number = max([*used, *CANONICAL_TAGS.values()]) + 1
+            self.tags[name] = number
+        faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        self.faces = np.concatenate([self.faces, faces])
+        self.face_tags = np.concatenate([self.face_tags, np.full(len(faces), self.tags[name], dtype=np.int32)])
+        for key in list(self.face_data):
+            extra = (data or {}).get(key)
+            if extra is None:
+                arr = self.face_data[key]
+                extra = np.zeros((len(faces), *arr.shape[1:]), dtype=arr.dtype)
+            self.face_data[key] = np.concatenate([self.face_data[key], extra])
+
+    def relabel(self, mapping: dict[str, list[str | int]]) -> Mesh:
+        """Return a copy whose tags are renamed/merged per ``mapping``.
+
+        ``mapping`` is ``{canonical_name: [source tag numbers or names]}`` as returned by
+        :func:`otrbm.mesh.tags.parse_label_map`. Faces with unmapped tags keep their name
+        (``tag_<n>`` when the number had no name). Canonical names get their canonical numbers.
+        """
+        name_of = {v: k for k, v in self.tags.items()}
+        numbers, codes = np.unique(self.face_tags, return_inverse=True)
+        face_name = [name_of.get(int(n), f"tag_{int(n)}") for n in numbers]  # per unique number
+        sets = dict(self.point_sets)
+        for target, sources in mapping.items():
+            for src in sources:
+                if isinstance(src, str) and src in self.point_sets:
+                    nodes = sets.pop(src)
+                    sets[target] = np.union1d(sets.get(target, np.zeros(0, np.int64)), nodes)
+                    continue
+                if isinstance(src, str):
+                    found = [i for i, n in enumerate(numbers) if name_of.get(int(n)) == src]
+                    if not found:
+                        raise LabelError(
+                            f"label mapping {target}={src}: the mesh has no tag named {src!r}. "
+                            f"Fix: use one of {self.tag_names() or sorted(set(self.face_tags.tolist()))}"
+                        )
+                else:
+                    found = list(np.flatnonzero(numbers == src))
+                    if not found:
+                        raise LabelError(
+                            f"label mapping {target}={src}: no boundary face carries tag {src}. "
+                            f"Fix: use one of the tag numbers present: {sorted(set(self.face_tags.tolist()))}"
+                        )
+                for i in found:
+                    face_name[i] = target
+        names = list(dict.fromkeys(face_name))
+        tags = {n: CANONICAL_TAGS[n] for n in names if n in CANONICAL_TAGS}
+        fresh = max(CANONICAL_TAGS.values()) + 1
+        for n in names:
+            if n not in tags:
+                tags[n] = fresh
+                fresh += 1
+        out = self.copy()
+        out.face_tags = np.array([tags[n] for n in face_name], dtype=np.int32)[codes] if len(codes) else out.face_tags
+        out.tags = tags
+        out.point_sets = sets
+        return out
+
+    # ------------------------------------------------------------------ copies
+    def copy(self) -> Mesh:
+        return Mesh(
+            points=self.points.copy(),
+            tets=self.tets.copy(),
+            faces=self.faces.copy(),
+            face_tags=self.face_tags.copy(),
+            tags=dict(self.tags),
+            point_sets={k: v.copy() for k, v in self.point_sets.items()},
+            point_data={k: v.copy() for k, v in self.point_data.items()},
+            cell_data={k: v.copy() for k, v in self.cell_data.items()},
+            face_data={k: v.copy() for k, v in self.face_data.items()},
+        )
+
+    # ------------------------------------------------------------- interop
+    def to_meshio(self):
+        """Convert to a :class:`meshio.Mesh` (tetra + triangle + vertex blocks, cell array ``tag``)."""
+        from ..io.interop import to_meshio
+
+        return to_meshio(self)
+
+    @classmethod
+    def from_meshio(cls, m, labels=None) -> Mesh:
+        """Build from a :class:`meshio.Mesh`; ``labels`` maps its tags to canonical names."""
+        from ..io.interop import from_meshio
+
+        return from_meshio(m, labels=labels)
+
+    def to_pyvista(self):
+        """Convert to a :class:`pyvista.UnstructuredGrid` of the tetrahedra (point and cell data attached)."""
+        from ..io.interop import to_pyvista
+
+        return to_pyvista(self)
+
+    @classmethod
+    def from_pyvista(cls, grid, labels=None) -> Mesh:
+        """Build from a pyvista/VTK unstructured grid (tets, optional triangles with a tag array)."""
+        from ..io.interop import from_pyvista
+
+        return from_pyvista(grid, labels=labels)
+
+
+def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Signed volumes det[x1-x0, x2-x0, x3-x0] / 6 of tetrahedra (vectorised)."""
+    p0 = points[tets[:, 0]]
+    a = points[tets[:, 1]] - p0
+    b = points[tets[:, 2]] - p0
+    c = points[tets[:, 3]] - p0
+    return np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0

@@ -1,0 +1,93 @@
+"""Canonical boundary tags and user label mappings.
+
+The canonical tag names are those of the method notes (§1). Each has a fixed
+default integer so that files written by otrbm read back unambiguously; meshes
+from other tools are mapped onto these names with :func:`parse_label_map`
+(``"lv_endo=1,rv_endo=3"`` or a TOML file with a ``[labels]`` table).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from ..errors import LabelError
+
+#: canonical tag name -> default integer tag
+CANONICAL_TAGS: dict[str, int] = {
+    "lv_endo": 1,
+    "rv_endo": 2,
+    "epi": 3,
+    "mv": 4,
+    "av": 5,
+    "tv": 6,
+    "pv": 7,
+    "lv_apex": 8,
+    "rv_apex": 9,
+}
+
+TAG_DESCRIPTIONS: dict[str, str] = {
+    "lv_endo": "left-ventricular endocardium",
+    "rv_endo": "right-ventricular endocardium, septal part included",
+    "epi": "biventricular epicardium",
+    "mv": "mitral valve rim/annulus",
+    "av": "aortic valve rim/annulus",
+    "tv": "tricuspid valve rim/annulus",
+    "pv": "pulmonary valve rim/annulus",
+    "lv_apex": "LV apex (point or small patch)",
+    "rv_apex": "RV apex (point or small patch)",
+}
+
+#: tags needed by the OT-RBM fibre method
+FIBER_TAGS: tuple[str, ...] = ("lv_endo", "rv_endo", "epi", "mv", "av", "tv", "pv", "lv_apex", "rv_apex")
+
+
+def parse_label_map(spec: str | Path | dict) -> dict[str, list[str | int]]:
+    """Parse a label mapping into ``{canonical_name: [source tags...]}``.
+
+    ``spec`` is a string ``"lv_endo=1,rv_endo=3+4,epi=EPI"`` (``+`` joins several
+    source tags into one), a path to a TOML file with a ``[labels]`` table (or
+    top-level keys) whose values are an int, a name or a list of them, or a dict
+    of the same shape. Source tags are ints (numbers in the file) or names
+    (physical-group or region names in the file).
+    """
+    if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(".toml")):
+        path = Path(spec)
+        if not path.is_file():
+            raise LabelError(f"label file {path} does not exist")
+        with path.open("rb") as fh:
+            try:
+                data = tomllib.load(fh)
+            except tomllib.TOMLDecodeError as exc:
+                raise LabelError(f"label file {path} is not valid TOML: {exc}") from None
+        spec = data.get("labels", data)
+    if isinstance(spec, str):
+        out: dict[str, list[str | int]] = {}
+        for item in filter(None, (s.strip() for s in spec.split(","))):
+            if "=" not in item:
+                raise LabelError(
+                    f"label mapping entry {item!r} has no '='. Fix: write NAME=TAG, e.g. lv_endo=1,rv_endo=3"
+                )
+            name, _, value = item.partition("=")
+            out[name.strip()] = [_as_tag(v.strip()) for v in value.split("+") if v.strip()]
+        spec = out
+    result: dict[str, list[str | int]] = {}
+    for name, value in dict(spec).items():
+        values = value if isinstance(value, (list, tuple)) else [value]
+        result[str(name)] = [_as_tag(v) if isinstance(v, str) else int(v) for v in values]
+        if not result[str(name)]:
+            raise LabelError(f"label mapping for {name!r} is empty")
+    unknown = sorted(set(result) - set(CANONICAL_TAGS))
+    if unknown:
+        raise LabelError(
+            f"unknown target tag name(s) {unknown} in label mapping. "
+            f"Fix: map onto the canonical names {sorted(CANONICAL_TAGS)}"
+        )
+    return result
+
+
+def _as_tag(value: str) -> str | int:
+    try:
+        return int(value)
+    except ValueError:
+        return value
