@@ -206,7 +206,7 @@ class LaplaceOperator:
         if len(free):
             info = solve(-(Kfd @ fixed_vals))
             u[free] = info.x
-            its, res, secs = info.iterations, info.residual, info.seconds
+            its, res, secs, method = info.iterations, info.residual, info.seconds, info.method
         else:
             its, res, secs = 0, 0.0, 0.0
         if not np.all(np.isfinite(u[self.domain_nodes])):

@@ -67,19 +67,22 @@ def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[
     return faces[a], np.stack([a // 4, b // 4], axis=1)
 
 
-def find_faces(tets: np.ndarray, faces: np.ndarray, n_points: int) -> np.ndarray:
-    """Index of a tetrahedron containing each face, or -1 where none does."""
-    if len(faces) == 0:
-        return np.zeros(0, dtype=np.int64)
-    all_faces = all_tet_faces(tets).reshape(-1, 3)
-    keys = row_keys(all_faces, n_points)
+def match_rows(query: np.ndarray, reference: np.ndarray, n: int) -> np.ndarray:
+    """Index into ``reference`` of a row with the same node set as each ``query`` row, or -1."""
+    if len(query) == 0 or len(reference) == 0:
+        return np.full(len(query), -1, dtype=np.int64)
+    keys = row_keys(reference, n)
     order = np.argsort(keys, kind="stable")
     ks = keys[order]
-    q = row_keys(faces, n_points)
-    pos = np.searchsorted(ks, q)
-    pos = np.minimum(pos, len(ks) - 1)
-    hit = ks[pos] == q
-    return np.where(hit, order[pos] // 4, -1)
+    q = row_keys(query, n)
+    pos = np.minimum(np.searchsorted(ks, q), len(ks) - 1)
+    return np.where(ks[pos] == q, order[pos], -1)
+
+
+def find_faces(tets: np.ndarray, faces: np.ndarray, n_points: int) -> np.ndarray:
+    """Index of a tetrahedron containing each face, or -1 where none does."""
+    hit = match_rows(faces, all_tet_faces(tets).reshape(-1, 3), n_points)
+    return np.where(hit >= 0, hit // 4, -1)
 
 
 def unique_edges(tets: np.ndarray) -> np.ndarray:

@@ -1,0 +1,64 @@
+"""``otrbm check``: validate a mesh; exit 1 when it is unusable."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..mesh.checks import check_mesh, clean_mesh
+from ..mesh.tags import FIBER_TAGS
+from .common import add_mesh_input, load_mesh
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "check",
+        help="validate a mesh (orientation, degenerate tets, duplicates, components, tags)",
+        description="Run every mesh check: NaN coordinates, inverted tets (re-oriented automatically), "
+        "degenerate tets, duplicate or unreferenced nodes, disconnected parts, boundary faces that belong "
+        "to no tet, and required tags. Exit code 0 = usable, 1 = unusable, 2 = unreadable input.",
+        epilog="examples:\n  otrbm check heart.vtu\n  otrbm check heart.vtu --require fibers\n"
+        "  otrbm check raw.vtu --fix -o clean.vtu   # merge duplicates, drop loose nodes, re-orient",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_mesh_input(p)
+    p.add_argument(
+        "--require",
+        default="",
+        metavar="TAGS",
+        help="comma-separated tags that must be present and non-empty; 'fibers' = all tags the OT-RBM needs "
+        f"({', '.join(FIBER_TAGS)})",
+    )
+    p.add_argument("--fix", action="store_true", help="merge duplicate nodes, remove unreferenced ones, re-orient "
+                   "inverted tets, and write the result to -o")
+    p.add_argument("-o", "--output", help="where --fix writes the cleaned mesh")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args, reporter) -> int:
+    required = [] if not args.require else (
+        list(FIBER_TAGS) if args.require == "fibers" else [s.strip() for s in args.require.split(",") if s.strip()]
+    )
+    if args.fix and not args.output:
+        from ..errors import OtrbmError
+
+        raise OtrbmError("--fix needs -o OUTPUT for the cleaned mesh")
+    with reporter.step(f"reading {args.mesh}"):
+        mesh = load_mesh(args.mesh, args.labels, args.surface)
+    if args.fix:
+        mesh, counts = clean_mesh(mesh)
+        if not args.quiet:
+            print(f"merged {counts['merged']} duplicate nodes, removed {counts['removed']} unreferenced nodes")
+    with reporter.step("checking"):
+        mesh, report = check_mesh(mesh, required)
+    if not args.quiet:
+        print(f"{args.mesh}: {mesh.n_points} nodes, {mesh.n_tets} tets")
+        print(report)
+    if args.fix:
+        from ..io import write_mesh
+
+        write_mesh(mesh, args.output)
+        if not args.quiet:
+            print(f"wrote {args.output}")
+    return 0 if report.ok else 1

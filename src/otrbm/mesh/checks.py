@@ -1,0 +1,236 @@
+"""Mesh validation with actionable messages.
+
+:func:`check_mesh` runs every check and returns a :class:`CheckReport`; the
+mesh it returns has inverted tetrahedra re-oriented (the one problem that is
+safe to fix automatically; the report says so). :func:`validate` raises
+:class:`~otrbm.errors.MeshError` (or :class:`~otrbm.errors.LabelError`) on the
+first unusable problem. :func:`clean_mesh` removes unreferenced nodes and merges
+duplicate nodes for users who want them fixed.
+
+Each message names the problem, the count, an example location and the fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import LabelError, MeshError
+from .core import Mesh, signed_volumes
+from .topology import TET_EDGES, boundary_faces, find_faces, match_rows, tet_components
+
+#: tets whose normalised volume 6√2·V / l_rms³ (1 for a regular tet) is below this are degenerate
+DEGENERATE_QUALITY = 1e-6
+
+
+@dataclass(frozen=True)
+class CheckIssue:
+    """One finding: ``severity`` is ``"error"`` (unusable), ``"fixed"`` or ``"warning"``."""
+
+    code: str
+    severity: str
+    count: int
+    message: str
+
+
+@dataclass
+class CheckReport:
+    """All findings of :func:`check_mesh`."""
+
+    issues: list[CheckIssue] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when no finding is an error."""
+        return not self.errors
+
+    @property
+    def errors(self) -> list[CheckIssue]:
+        return [i for i in self.issues if i.severity == "error"]
+
+    def add(self, code: str, severity: str, count: int, message: str) -> None:
+        self.issues.append(CheckIssue(code, severity, int(count), message))
+
+    def raise_if_unusable(self) -> None:
+        """Raise the first error as an exception (LabelError for tags, MeshError otherwise)."""
+        for issue in self.errors:
+            cls = LabelError if issue.code == "missing_tag" else MeshError
+            raise cls(issue.message)
+
+    def __str__(self) -> str:
+        if not self.issues:
+            return "ok: no problems found"
+        return "\n".join(f"{i.severity}: {i.message}" for i in self.issues)
+
+
+def _loc(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{v:.4g}" for v in p) + ") mm"
+
+
+def tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Normalised volume 6√2·|V| / l_rms³ per tet: 1 for a regular tet, 0 for a flat one."""
+    e = points[tets[:, TET_EDGES[:, 1]]] - points[tets[:, TET_EDGES[:, 0]]]
+    l_rms = np.sqrt((e**2).sum(axis=2).mean(axis=1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = 6 * np.sqrt(2) * np.abs(signed_volumes(points, tets)) / l_rms**3
+    return np.nan_to_num(q, nan=0.0)
+
+
+def check_mesh(mesh: Mesh, required_tags: tuple[str, ...] | list[str] = (), fix_orientation: bool = True) -> tuple[Mesh, CheckReport]:
+    """Run all checks. Returns ``(mesh, report)``; ``mesh`` has inverted tets fixed when allowed."""
+    rep = CheckReport()
+    p, t = mesh.points, mesh.tets
+    n = mesh.n_points
+
+    if mesh.n_tets == 0:
+        rep.add("no_tets", "error", 0, "the mesh has no tetrahedra. Fix: give a volume (tetrahedral) mesh, "
+                "or tetrahedralise a closed surface first (otrbm import-bivme / otrbm label)")
+        return mesh, rep
+
+    bad_idx = (t < 0) | (t >= n)
+    if bad_idx.any():
+        k = int(np.flatnonzero(bad_idx.any(axis=1))[0])
+        rep.add("bad_index", "error", int(bad_idx.any(axis=1).sum()),
+                f"{int(bad_idx.any(axis=1).sum())} tetrahedra reference nodes outside 0..{n - 1}; "
+                f"e.g. tet {k} = {t[k].tolist()}. Fix: the connectivity does not match the points; re-export the mesh")
+        return mesh, rep
+    if len(mesh.faces) and ((mesh.faces < 0) | (mesh.faces >= n)).any():
+        rep.add("bad_face_index", "error", 1, f"boundary faces reference nodes outside 0..{n - 1}. "
+                "Fix: re-export the surface with the volume mesh's node numbering")
+        return mesh, rep
+
+    finite = np.isfinite(p).all(axis=1)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        rep.add("nan_coordinates", "error", int((~finite).sum()),
+                f"{int((~finite).sum())} nodes have NaN or infinite coordinates; e.g. node {k} = {p[k].tolist()}. "
+                "Fix: repair or regenerate the mesh; coordinates must be finite numbers in mm")
+        return mesh, rep
+
+    vol = signed_volumes(p, t)
+    q = tet_quality(p, t)
+    repeated = (np.sort(t, axis=1)[:, 1:] == np.sort(t, axis=1)[:, :-1]).any(axis=1)
+    degenerate = (q < DEGENERATE_QUALITY) | repeated
+    if degenerate.any():
+        k = int(np.flatnonzero(degenerate)[0])
+        rep.add("degenerate", "error", int(degenerate.sum()),
+                f"{int(degenerate.sum())} tetrahedra are degenerate (zero or near-zero volume, "
+                f"quality < {DEGENERATE_QUALITY:g}); e.g. tet {k} at {_loc(p[t[k]].mean(axis=0))}. "
+                "Fix: remesh or optimise the mesh (e.g. gmsh -optimize_netgen), or remove slivers")
+    inverted = (vol < 0) & ~degenerate
+    if inverted.any():
+        k = int(np.flatnonzero(inverted)[0])
+        if fix_orientation:
+            mesh = mesh.copy()
+            tt = mesh.tets
+            tt[inverted, 2], tt[inverted, 3] = tt[inverted, 3], tt[inverted, 2].copy()
+            rep.add("inverted", "fixed", int(inverted.sum()),
+                    f"{int(inverted.sum())} inverted tetrahedra (negative volume) were re-oriented by swapping "
+                    f"two nodes; e.g. tet {k} at {_loc(p[t[k]].mean(axis=0))}")
+        else:
+            rep.add("inverted", "error", int(inverted.sum()),
+                    f"{int(inverted.sum())} tetrahedra are inverted (negative volume); e.g. tet {k}. "
+                    "Fix: run `otrbm check --fix` to re-orient them")
+        t = mesh.tets
+
+    used = np.zeros(n, dtype=bool)
+    used[t.reshape(-1)] = True
+    if not used.all():
+        k = int(np.flatnonzero(~used)[0])
+        rep.add("unreferenced", "error", int((~used).sum()),
+                f"{int((~used).sum())} nodes belong to no tetrahedron; e.g. node {k} at {_loc(p[k])}. "
+                "Fix: remove them with `otrbm check MESH --fix -o clean.vtu`")
+
+    dup_groups = _duplicate_groups(p)
+    if len(dup_groups):
+        a, b = dup_groups[0]
+        rep.add("duplicate_nodes", "error", len(dup_groups),
+                f"{len(dup_groups)} nodes duplicate another node's coordinates; e.g. nodes {a} and {b} at "
+                f"{_loc(p[a])}. The mesh is not conforming there. Fix: merge them with "
+                "`otrbm check MESH --fix -o clean.vtu`")
+
+    ncomp, labels = tet_components(t, n)
+    if ncomp > 1:
+        sizes = np.bincount(labels)
+        small = int(np.argmin(sizes))
+        k = int(np.flatnonzero(labels == small)[0])
+        rep.add("components", "error", ncomp,
+                f"the mesh has {ncomp} disconnected parts (tets per part: {sorted(sizes.tolist(), reverse=True)[:6]}); "
+                f"e.g. the smallest part is at {_loc(p[t[k]].mean(axis=0))}. Fix: keep only the myocardium "
+                "(remove loose pieces), or join the ventricles so they share the septum")
+
+    if mesh.n_faces:
+        owner = find_faces(t, mesh.faces, n)
+        orphan = owner < 0
+        if orphan.any():
+            k = int(np.flatnonzero(orphan)[0])
+            rep.add("orphan_faces", "error", int(orphan.sum()),
+                    f"{int(orphan.sum())} boundary faces are not a face of any tetrahedron; e.g. face {k} "
+                    f"{mesh.faces[k].tolist()} at {_loc(p[mesh.faces[k]].mean(axis=0))}. Fix: the surface labels "
+                    "come from another mesh; re-export them with the volume mesh, or read the surface with "
+                    "--surface so it is matched by position")
+        bfaces, _ = boundary_faces(t, n)
+        untagged = match_rows(bfaces, mesh.faces, n) < 0
+        if untagged.any():
+            rep.add("untagged_faces", "warning", int(untagged.sum()),
+                    f"{int(untagged.sum())} of {len(bfaces)} boundary faces carry no tag (they get zero-flux "
+                    "conditions)")
+    elif required_tags:
+        rep.add("no_faces", "error", 0, "the mesh has no tagged boundary faces. Fix: label it (`otrbm label`) "
+                "or read its surface tags (--labels / --surface)")
+
+    missing = [name for name in required_tags if not mesh.has_tag(name)]
+    if missing:
+        rep.add("missing_tag", "error", len(missing),
+                f"required tag(s) missing or empty: {', '.join(missing)}; the mesh has "
+                f"{mesh.tag_names() or 'no tags'}. Fix: label the mesh with `otrbm label`, or map your tags with "
+                "--labels " + ",".join(f"{m}=<number or name>" for m in missing))
+    return mesh, rep
+
+
+def validate(mesh: Mesh, required_tags: tuple[str, ...] | list[str] = ()) -> Mesh:
+    """Check ``mesh``; raise on any error; return it with inverted tets re-oriented."""
+    mesh, rep = check_mesh(mesh, required_tags)
+    rep.raise_if_unusable()
+    return mesh
+
+
+def _duplicate_groups(points: np.ndarray, rel_tol: float = 1e-9) -> np.ndarray:
+    """Pairs (first, duplicate) of nodes with coordinates equal within ``rel_tol`` × bbox diagonal."""
+    diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) or 1.0
+    q = np.round((points - points.min(axis=0)) / (rel_tol * diag)).astype(np.int64)
+    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    rep = first[inv]
+    dup = np.flatnonzero(rep != np.arange(len(points)))
+    return np.stack([rep[dup], dup], axis=1)
+
+
+def clean_mesh(mesh: Mesh) -> tuple[Mesh, dict[str, int]]:
+    """Merge duplicate nodes, drop unreferenced ones and re-orient inverted tets.
+
+    Point data of merged nodes is taken from the first of each group. Returns
+    ``(mesh, counts)`` with the number of nodes merged and removed.
+    """
+    m = mesh.copy()
+    pairs = _duplicate_groups(m.points)
+    rep = np.arange(m.n_points)
+    rep[pairs[:, 1]] = pairs[:, 0] if len(pairs) else rep[pairs[:, 1]]
+    m.tets = rep[m.tets]
+    m.faces = rep[m.faces]
+    m.point_sets = {k: np.unique(rep[v]) for k, v in m.point_sets.items()}
+    used = np.zeros(m.n_points, dtype=bool)
+    used[m.tets.reshape(-1)] = True
+    used[m.faces.reshape(-1)] = True
+    for v in m.point_sets.values():
+        used[v] = True
+    new_index = np.cumsum(used) - 1
+    removed = int((~used).sum())
+    m.points = m.points[used]
+    m.tets = new_index[m.tets]
+    m.faces = new_index[m.faces]
+    m.point_sets = {k: new_index[v] for k, v in m.point_sets.items()}
+    m.point_data = {k: v[used] for k, v in m.point_data.items()}
+    m, _ = check_mesh(m)
+    return m, {"merged": len(pairs), "removed": removed - len(pairs)}

@@ -1,0 +1,154 @@
+"""The Mesh type, label mappings, topology and mesh checks (including the CLI check/info)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from otrbm.cli.main import main
+from otrbm.errors import LabelError, MeshError
+from otrbm.mesh import Mesh, parse_label_map
+from otrbm.mesh.checks import check_mesh, clean_mesh, validate
+from otrbm.mesh.shapes import box, ellipsoidal_shell
+from otrbm.mesh.topology import boundary_faces, face_components, interior_face_pairs, tet_components
+
+
+def test_box_is_valid_and_closed():
+    m = box(4, 2.0)
+    assert m.n_points == 125 and m.n_tets == 6 * 64
+    assert np.isclose(m.volume(), 8.0)
+    assert (m.tet_volumes() > 0).all()
+    faces, owner = boundary_faces(m.tets, m.n_points)
+    assert len(faces) == 6 * 2 * 16
+    # outward orientation: the face normal points away from the owning tet's centroid
+    p = m.points
+    n = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+    out = p[faces].mean(axis=1) - p[m.tets[owner]].mean(axis=1)
+    assert (np.einsum("ij,ij->i", n, out) > 0).all()
+    # every interior face shared by exactly two tets: 4M = boundary + 2 * interior
+    f_int, pairs = interior_face_pairs(m.tets, m.n_points)
+    assert 4 * m.n_tets == len(faces) + 2 * len(f_int)
+    assert face_components(faces, m.n_points)[0] == 1
+
+
+def test_shell_tags_and_areas():
+    m = ellipsoidal_shell(2, 8, 16)
+    assert m.tag_names()[:2] == ["lv_endo", "epi"]
+    assert m.face_areas(m.faces_of("epi")).sum() > m.face_areas(m.faces_of("lv_endo")).sum()
+    assert check_mesh(m)[1].ok
+
+
+def test_parse_label_map_strings_and_toml(tmp_path):
+    assert parse_label_map("lv_endo=1,rv_endo=3+4,epi=EPI") == {"lv_endo": [1], "rv_endo": [3, 4], "epi": ["EPI"]}
+    f = tmp_path / "labels.toml"
+    f.write_text('[labels]\nlv_endo = 1\nrv_endo = [3, "RV"]\n')
+    assert parse_label_map(f) == {"lv_endo": [1], "rv_endo": [3, "RV"]}
+    with pytest.raises(LabelError, match="unknown target tag"):
+        parse_label_map("lv_endoo=1")
+    with pytest.raises(LabelError, match="no '='"):
+        parse_label_map("lv_endo")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("labels = [")
+    with pytest.raises(LabelError, match="not valid TOML"):
+        parse_label_map(bad)
+
+
+def test_relabel_by_number_and_name_merges_tags():
+    m = box(3)  # tags x0..z1 with numbers 10..15
+    n_x0 = m.face_mask("x0").sum()
+    r = m.relabel({"lv_endo": ["x0"], "epi": [m.tags["y0"], "y1"]})
+    assert r.tags["lv_endo"] == 1 and r.tags["epi"] == 3
+    assert r.face_mask("lv_endo").sum() == n_x0
+    assert r.face_mask("epi").sum() == 2 * n_x0
+    assert "x0" not in r.tags and "z1" in r.tags
+    assert len(set(r.tags.values())) == len(r.tags)
+    with pytest.raises(LabelError, match="no tag named 'nope'"):
+        m.relabel({"lv_endo": ["nope"]})
+    with pytest.raises(LabelError, match="no boundary face carries tag 99"):
+        m.relabel({"lv_endo": [99]})
+
+
+def test_missing_tag_message_names_it_and_the_fix():
+    m = box(2)
+    with pytest.raises(LabelError, match="rv_endo.*--labels rv_endo="):
+        m.require("x0", "rv_endo")
+    with pytest.raises(LabelError, match="tag 'mv' is missing"):
+        m.nodes("mv")
+
+
+def test_inverted_tets_are_fixed_and_reported():
+    m = box(3)
+    m.tets[:5, [2, 3]] = m.tets[:5, [3, 2]]
+    fixed, rep = check_mesh(m)
+    assert rep.ok
+    (issue,) = [i for i in rep.issues if i.code == "inverted"]
+    assert issue.severity == "fixed" and issue.count == 5 and "re-oriented" in issue.message
+    assert (fixed.tet_volumes() > 0).all()
+    assert (m.tet_volumes() < 0).sum() == 5  # input untouched
+
+
+def _codes(mesh, **kw):
+    return {i.code: i for i in check_mesh(mesh, **kw)[1].issues}
+
+
+def test_degenerate_tet_is_an_error_with_location():
+    m = box(2)
+    m.tets[0] = [0, 1, 2, 2]
+    issue = _codes(m)["degenerate"]
+    assert issue.severity == "error" and issue.count == 1 and "e.g. tet 0 at (" in issue.message
+    flat = box(2)
+    flat.points[flat.tets[3]] = flat.points[flat.tets[3]] * [1, 1, 0] + [0, 0, 0.5]  # squash one tet's nodes
+    assert "degenerate" in _codes(flat)
+
+
+def test_nan_coordinates():
+    m = box(2)
+    m.points[4, 1] = np.nan
+    issue = _codes(m)["nan_coordinates"]
+    assert "node 4" in issue.message and issue.count == 1
+    with pytest.raises(MeshError, match="NaN"):
+        validate(m)
+
+
+def test_duplicate_and_unreferenced_nodes_and_clean():
+    m = box(2)
+    k = m.n_points
+    # duplicate node k of node 0, used by one tet instead of 0; plus a loose node
+    m.points = np.vstack([m.points, m.points[0], [[9.0, 9.0, 9.0]]])
+    t0 = np.flatnonzero((m.tets == 0).any(axis=1))[0]
+    m.tets[t0][m.tets[t0] == 0] = k
+    codes = _codes(m)
+    assert codes["duplicate_nodes"].count == 1 and f"nodes 0 and {k}" in codes["duplicate_nodes"].message
+    assert codes["unreferenced"].count == 1 and "node 28" in codes["unreferenced"].message
+    clean, counts = clean_mesh(m)
+    assert counts == {"merged": 1, "removed": 1}
+    assert check_mesh(clean)[1].ok and clean.n_points == 27
+
+
+def test_components_orphan_faces_and_required_tags():
+    a, b = box(2), box(2, origin=(3.0, 0, 0))
+    two = Mesh(np.vstack([a.points, b.points]), np.vstack([a.tets, b.tets + a.n_points]))
+    assert tet_components(two.tets, two.n_points)[0] == 2
+    assert _codes(two)["components"].count == 2
+    m = box(2)
+    m.add_tag("lv_endo", np.array([[0, 13, 26]]))  # not a face of any tet
+    codes = _codes(m, required_tags=["lv_endo", "rv_endo"])
+    assert codes["orphan_faces"].count == 1
+    assert codes["missing_tag"].count == 1 and "rv_endo" in codes["missing_tag"].message
+
+
+def test_cli_info_json_and_check_exit_codes(capsys, tmp_path):
+    assert main(["info", "builtin:shell", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["nodes"] == 2720 and info["tags"]["lv_endo"]["faces"] == 1024
+    assert 0 < info["edge_length_mm"]["min"] < info["edge_length_mm"]["max"]
+    assert main(["check", "builtin:shell"]) == 0
+    assert main(["check", "builtin:shell", "--require", "fibers"]) == 1
+    out = capsys.readouterr().out
+    assert "rv_endo" in out
+    assert main(["info", "builtin:nothing"]) == 2
+    assert "unknown built-in" in capsys.readouterr().err
+    assert main(["check", "builtin:shell", "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
