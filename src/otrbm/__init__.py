@@ -7,11 +7,23 @@ baselines, comparison tools and electrophysiology. Units: millimetres, milliseco
 
 from .errors import LabelError, MeshError, MeshFormatError, OtrbmError, ParameterError, SolverError
 from .mesh import Mesh
+from .rules import FiberParams, FiberResult, load_params
+
+
+def fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult:
+    """OT-RBM fibres (Doste et al. 2019) on a labelled mesh; see :func:`otrbm.rules.compute_fibers`."""
+    from .rules import compute_fibers
+
+    return compute_fibers(mesh, params)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Mesh",
+    "fibers",
+    "FiberParams",
+    "FiberResult",
+    "load_params",
     "OtrbmError",
     "MeshError",
     "LabelError",

@@ -20,6 +20,9 @@ from .progress import Reporter
 COMMANDS = [
     "cmd_info",
     "cmd_check",
+    "cmd_params",
+    "cmd_fibers",
+    "cmd_demo",
 ]
 
 EPILOG = """\

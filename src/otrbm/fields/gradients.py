@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .laplace import barycentric_gradients
+from .laplace import gradient_components
 
 
 class GradientOperator:
-    """Barycentric gradients of a mesh, computed once and applied to many fields.
+    """Basis-function gradients of a mesh, computed once and applied to many fields.
 
     Memory: 12 floats per tet (≈ 100 bytes/tet).
     """
@@ -16,11 +16,15 @@ class GradientOperator:
     def __init__(self, points: np.ndarray, tets: np.ndarray) -> None:
         self.n_points = len(points)
         self.tets = tets
-        self.grads, self.volumes = barycentric_gradients(points, tets)
+        self.G, self.volumes = gradient_components(points, tets)  # (3, M, 4), (M,)
 
     def cell(self, u: np.ndarray) -> np.ndarray:
         """Per-tet gradient (M, 3) of nodal field ``u`` (units of u per mm)."""
-        return np.einsum("mi,mik->mk", u[self.tets], self.grads)
+        ut = u[self.tets]
+        out = np.empty((len(self.tets), 3))
+        for k in range(3):
+            out[:, k] = np.einsum("mi,mi->m", ut, self.G[k])
+        return out
 
     def nodal(self, u: np.ndarray, tet_mask: np.ndarray | None = None) -> np.ndarray:
         """Volume-weighted average at nodes (N, 3) of the per-tet gradients.

@@ -1,0 +1,80 @@
+"""``otrbm fibers``: assign fibre, sheet and normal directions."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..rules import compute_fibers, load_params
+from .common import add_mesh_input, load_mesh
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "fibers",
+        help="rule-based fibres (OT-RBM of Doste et al. 2019) on a labelled mesh",
+        description="Solve the OT-RBM Laplace problems (Phi, Psi_basal, Psi_OT, w per ventricle, sigma), build the "
+        "local basis and apply the paper's alpha/beta rules with septal continuity. Writes point data fiber, "
+        "sheet, normal, phi, depth, w, sigma, psi_basal, psi_ot, ventricle (0 LV, 1 RV), region (0 LV, 1 RV, "
+        "2 LVOT, 3 RVOT, 4 septum), alpha, beta, helix (degrees) and the basis e_l, e_t, e_c.",
+        epilog="examples:\n  otrbm fibers heart.vtu -o fibers.vtu\n"
+        "  otrbm fibers heart.vtu -o fibers.vtu --params params.toml --cell-data\n"
+        "  otrbm fibers heart.vtu -o out/heart.vtu --format carp   # also heart.pts/.elem/.lon\n"
+        "  otrbm fibers builtin:heart -o fibers.vtu --summary summary.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_mesh_input(p)
+    p.add_argument("-o", "--output", required=True, help="output mesh (.vtu, .vtk, .msh)")
+    p.add_argument("--params", metavar="TOML", help="parameter file (write the defaults with `otrbm params --dump`)")
+    p.add_argument("--cell-data", action="store_true", help="also write per-tet fiber/sheet/normal")
+    p.add_argument("--format", choices=["vtu", "carp"], default="vtu",
+                   help="'carp' also writes openCARP .pts/.elem/.lon beside the output")
+    p.add_argument("--summary", metavar="JSON", help="write timings, solver iterations and field statistics")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def summary(result, mesh) -> dict:
+    """Timings, solver log, repairs and per-region helix statistics of a result."""
+    from ..rules import REGIONS
+
+    regions = {}
+    for code, name in REGIONS.items():
+        sel = result.region == code
+        if sel.any():
+            regions[name] = {"nodes": int(sel.sum()), "helix_mean": float(result.helix[sel].mean()),
+                             "helix_sd": float(result.helix[sel].std())}
+    jump = result.septal_jump
+    return {
+        "nodes": mesh.n_points, "tets": mesh.n_tets, "timings_s": result.timings, "solves": result.solves,
+        "repaired": result.repaired, "regions": regions,
+        "septal_jump_deg": {"p50": float(np.percentile(jump, 50)), "p95": float(np.percentile(jump, 95))}
+        if len(jump) else None,
+    }
+
+
+def run(args, reporter) -> int:
+    from ..io import write_mesh
+
+    params = load_params(args.params)
+    with reporter.step(f"reading {args.mesh}"):
+        mesh = load_mesh(args.mesh, args.labels, args.surface)
+    with reporter.step("OT-RBM fibres"):
+        result = compute_fibers(mesh, params)
+    out = result.to_mesh(mesh, cell_data=args.cell_data or args.format == "carp")
+    with reporter.step(f"writing {args.output}"):
+        write_mesh(out, args.output)
+        if args.format == "carp":
+            base = Path(args.output).with_suffix("")
+            write_mesh(out, str(base) + ".pts")
+    if args.summary:
+        Path(args.summary).write_text(json.dumps(summary(result, mesh), indent=2))
+    if not args.quiet:
+        t = result.timings["total"]
+        print(f"{args.output}: fibres on {mesh.n_points} nodes / {mesh.n_tets} tets in {t:.2f} s "
+              f"({len(result.solves)} Laplace solves)")
+    return 0

@@ -1,0 +1,32 @@
+"""``otrbm params``: write or check an OT-RBM parameter file."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..rules.params import dump_toml, load_params
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "params",
+        help="write the default OT-RBM parameters (paper's values) as TOML, or check a file",
+        description="Print the OT-RBM parameters as a commented TOML file (defaults: the values of Doste et al. "
+        "2019), or validate a parameter file and print it with every value filled in.",
+        epilog="examples:\n  otrbm params --dump > params.toml\n  otrbm params --check params.toml\n"
+        "  otrbm fibers heart.vtu --params params.toml -o fibers.vtu",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--dump", action="store_true", help="print the defaults as TOML")
+    g.add_argument("--check", metavar="FILE", help="validate FILE (unknown keys and out-of-range values are errors)")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args, reporter) -> int:
+    params = load_params(args.check) if args.check else None
+    if not args.quiet or args.dump:
+        print(dump_toml(params), end="")
+    return 0

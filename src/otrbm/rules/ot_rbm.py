@@ -1,0 +1,379 @@
+"""The OT-RBM of Doste et al. (2019): Laplace fields, local basis, α/β rules, septum.
+
+Pipeline (paper Sec. 2.3; equations and conventions in the method notes §2–3):
+
+1. Φ on the whole mesh (``lv_endo`` = −2, ``rv_endo`` = +1, ``epi`` = 0). A tet is
+   LV when the mean of Φ over its nodes is negative, RV otherwise; a node takes the
+   sign of Φ, and a node with Φ = 0 (epicardium) the sign of its tets' mean Φ. The
+   **septal interface** is the set of faces between an LV tet and an RV tet with no
+   node on ``epi``.
+2. On each ventricle's tets (zero flux across the interface): Ψ_basal (apex 0,
+   inflow valve 1), Ψ_OT (apex 0, outflow valve 1), w (apex 1, inflow 1, outflow 0);
+   ∇Ψ = w ∇Ψ_basal + (1 − w) ∇Ψ_OT (Eq. 1), or one field apex 0 / both valves 1
+   (``longitudinal.mode = "single"``, the authors' public code).
+3. σ on the whole mesh: interface 1, both endocardia 0.
+4. Basis e_l, e_t, e_c (Eq. 2), α/β linear in d and w (Eqs. 3–4), septal blend
+   α_final = α(1 − σ) + α_septal σ (Eq. 5) and rotation (:mod:`otrbm.rules.rotation`).
+
+Septal modes: ``continuity`` — α_septal on the LV side is the LV rule's value at the
+nearest interface node; on the RV side it is that same fibre expressed in the RV
+basis (the LV angle plus the angle γ between the LV and RV e_l about e_t), so the
+two sides meet without a jump. β is blended the same way (the paper writes Eq. 5
+for α only; without β the tilt would jump). ``discontinuity`` adds a prescribed
+angle on the RV side; ``none`` skips the blend.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..errors import LabelError
+from ..fields.gradients import GradientOperator
+from ..fields.laplace import LaplaceOperator, LaplaceSolution
+from ..mesh.core import Mesh
+from ..mesh.tags import FIBER_TAGS
+from ..mesh.topology import TET_EDGES, interior_face_pairs
+from .params import AngleSet, FiberParams
+from .repair import fill_from_neighbours, repair_directions
+from .rotation import axis_angle_deg, helix_angle, normalize, orthonormal_basis, rotate_basis, signed_angle_about
+
+LV, RV = 0, 1
+#: region codes of the ``region`` output array
+REGIONS = {0: "LV", 1: "RV", 2: "LVOT", 3: "RVOT", 4: "septum"}
+_VALVES = {LV: ("lv_apex", "mv", "av"), RV: ("rv_apex", "tv", "pv")}
+_NAMES = {LV: "LV", RV: "RV"}
+
+
+@dataclass
+class FiberResult:
+    """Fibres and every intermediate field, as plain arrays (N = nodes).
+
+    ``fiber``, ``sheet``, ``normal``: (N, 3) orthonormal; ``alpha``, ``beta``: degrees
+    (paper's convention); ``phi``, ``depth`` (0 endo → 1 epi), ``w``, ``sigma``,
+    ``psi_basal``, ``psi_ot``, ``psi`` (N,); ``ventricle`` (0 LV, 1 RV); ``region``
+    (codes in :data:`REGIONS`: outflow tract where w < ``regions.ot_w_threshold``,
+    septum where σ ≥ ``regions.septum_sigma_threshold``, else the ventricle);
+    ``e_l``, ``e_t``, ``e_c``: the local basis; ``helix``: the physical helix angle H
+    (degrees, from the circumferential direction towards the base, transmural axis
+    out of the node's cavity; see :mod:`otrbm.rules.rotation`); ``interface_nodes``/``interface_faces``:
+    the septal interface; ``septal_jump``: angle (degrees) between the LV-side and
+    RV-side fibre limits at each interface node.
+    """
+
+    fiber: np.ndarray
+    sheet: np.ndarray
+    normal: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    phi: np.ndarray
+    depth: np.ndarray
+    w: np.ndarray
+    sigma: np.ndarray
+    psi_basal: np.ndarray
+    psi_ot: np.ndarray
+    psi: np.ndarray
+    ventricle: np.ndarray
+    region: np.ndarray
+    e_l: np.ndarray
+    e_t: np.ndarray
+    e_c: np.ndarray
+    helix: np.ndarray
+    interface_nodes: np.ndarray
+    interface_faces: np.ndarray
+    septal_jump: np.ndarray
+    tet_ventricle: np.ndarray
+    params: FiberParams
+    repaired: dict[str, int] = field(default_factory=dict)
+    solves: list[dict] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    POINT_FIELDS = ("fiber", "sheet", "normal", "phi", "depth", "w", "sigma", "psi_basal", "psi_ot",
+                    "ventricle", "region", "alpha", "beta", "helix", "e_l", "e_t", "e_c")
+
+    def cell_fibers(self, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-tet (fiber, sheet, normal): sign-aligned means of the nodal axes, re-orthonormalised."""
+        f = _axis_mean(self.fiber, tets)
+        s = _axis_mean(self.sheet, tets)
+        s, _ = normalize(s - np.einsum("ij,ij->i", s, f)[:, None] * f)
+        return f, s, np.cross(f, s)
+
+    def to_mesh(self, mesh: Mesh, cell_data: bool = False) -> Mesh:
+        """Copy of ``mesh`` with the result as point data (and per-tet fibres if asked)."""
+        out = mesh.copy()
+        for name in self.POINT_FIELDS:
+            out.point_data[name] = getattr(self, name)
+        if cell_data:
+            f, s, n = self.cell_fibers(mesh.tets)
+            out.cell_data.update(fiber=f, sheet=s, normal=n, ventricle=self.tet_ventricle.astype(np.int8))
+        return out
+
+
+def _axis_mean(vectors: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    v = vectors[tets]  # (M, 4, 3)
+    sign = np.sign(np.einsum("mik,mk->mi", v, v[:, 0]))
+    sign[sign == 0] = 1.0
+    out, _ = normalize((v * sign[..., None]).sum(axis=1))
+    return out
+
+
+def _angles(rule: AngleSet, ot: AngleSet, w: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """α, β (degrees) linear in w (1 → ventricle rule, 0 → outflow tract) and in depth d."""
+    a_endo = w * rule.alpha_endo + (1 - w) * ot.alpha_endo
+    a_epi = w * rule.alpha_epi + (1 - w) * ot.alpha_epi
+    b_endo = w * rule.beta_endo + (1 - w) * ot.beta_endo
+    b_epi = w * rule.beta_epi + (1 - w) * ot.beta_epi
+    return a_endo * (1 - d) + a_epi * d, b_endo * (1 - d) + b_epi * d
+
+
+def _solve(op: LaplaceOperator, dirichlet, name: str, log: list[dict]) -> np.ndarray:
+    sol: LaplaceSolution = op.solve(dirichlet)
+    log.append({"field": name, "iterations": sol.iterations, "residual": sol.residual,
+                "method": sol.method, "seconds": sol.seconds})
+    return sol.values
+
+
+def _check_labels(mesh: Mesh) -> None:
+    mesh.require(*FIBER_TAGS)
+    for apex, inflow, outflow in _VALVES.values():
+        a = mesh.nodes(apex)
+        for valve in (inflow, outflow):
+            if np.intersect1d(a, mesh.nodes(valve)).size:
+                raise LabelError(
+                    f"the {apex} lies inside the {valve} valve rim (shared nodes). Fix: pick the apex "
+                    "away from the valves (`otrbm label` detects it as the point farthest from the valves)"
+                )
+
+
+def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult:
+    """Run the OT-RBM on a labelled mesh (tags as in :data:`otrbm.mesh.tags.FIBER_TAGS`)."""
+    p = params or FiberParams()
+    timings: dict[str, float] = {}
+    log: list[dict] = []
+    t0 = time.perf_counter()
+    _check_labels(mesh)
+    pts, tets, n = mesh.points, mesh.tets, mesh.n_points
+    tol, method = p.solver.tol, p.solver.method
+
+    # ---- 1. transmural field, ventricles, septal interface
+    t = time.perf_counter()
+    op_all = LaplaceOperator(pts, tets, solver=method, tol=tol)
+    grads = GradientOperator(pts, tets)
+    tp = p.transmural
+    dir_phi = []
+    if tp.valve_condition == "endocardial":
+        dir_phi += [(mesh.nodes(v), tp.phi_lv_endo) for v in ("mv", "av")]
+        dir_phi += [(mesh.nodes(v), tp.phi_rv_endo) for v in ("tv", "pv")]
+    dir_phi += [(mesh.nodes("epi"), tp.phi_epi), (mesh.nodes("lv_endo"), tp.phi_lv_endo),
+                (mesh.nodes("rv_endo"), tp.phi_rv_endo)]
+    phi = _solve(op_all, dir_phi, "phi", log)
+    timings["phi"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    rel = phi - tp.phi_epi
+    tet_rel = rel[tets].mean(axis=1)
+    tet_ventricle = (tet_rel > 0).astype(np.int8)
+    node_mean = grads.average(tet_rel)
+    node_v = np.where(rel != 0, rel > 0, node_mean > 0).astype(np.int8)
+    touches = np.zeros((n, 2), dtype=bool)
+    for v in (LV, RV):
+        touches[tets[tet_ventricle == v].reshape(-1), v] = True
+    node_v[(node_v == RV) & ~touches[:, RV]] = LV
+    node_v[(node_v == LV) & ~touches[:, LV]] = RV
+    for v in (LV, RV):
+        if not (tet_ventricle == v).any():
+            raise LabelError(
+                f"no {_NAMES[v]} tetrahedra: Φ has no {'negative' if v == LV else 'positive'} region. "
+                "Fix: check that lv_endo and rv_endo are the right surfaces"
+            )
+    faces, pairs = interior_face_pairs(tets, n)
+    on_epi = np.zeros(n, dtype=bool)
+    on_epi[mesh.nodes("epi")] = True
+    cut = (tet_ventricle[pairs[:, 0]] != tet_ventricle[pairs[:, 1]]) & ~on_epi[faces].any(axis=1)
+    interface_faces = faces[cut]
+    interface_nodes = np.unique(interface_faces)
+    if len(interface_nodes) == 0:
+        raise LabelError(
+            "no septal interface: no LV tet (Φ < 0) shares a face with an RV tet (Φ > 0) inside the wall. "
+            "Fix: check the rv_endo label (it must include the RV septal surface)"
+        )
+    timings["ventricles"] = time.perf_counter() - t
+
+    # ---- 2. per-ventricle longitudinal fields
+    psi_basal, psi_ot, psi, w = (np.zeros(n) for _ in range(4))
+    grad_psi = np.zeros((n, 3))
+    side_grad = {}  # per ventricle: nodal ∇Ψ over that ventricle's tets (for the interface)
+    side_w = {}
+    for v in (LV, RV):
+        t = time.perf_counter()
+        mask = tet_ventricle == v
+        op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol)
+        dom = np.zeros(n, dtype=bool)
+        dom[op.domain_nodes] = True
+        apex_tag, in_tag, out_tag = _VALVES[v]
+        sets = {}
+        for tag in (apex_tag, in_tag, out_tag):
+            nodes = mesh.nodes(tag)
+            inside = nodes[dom[nodes]]
+            if len(inside) == 0:
+                what = "apex" if tag == apex_tag else "valve"
+                raise LabelError(
+                    f"the {_NAMES[v]} region (Φ {'<' if v == LV else '>'} 0) contains no node of the {what} "
+                    f"tag {tag!r}, so the {_NAMES[v]} {'has no outflow valve' if tag == out_tag else 'fields are undefined'}. "
+                    f"Fix: check that {tag!r} lies on the {_NAMES[v]} and that lv_endo/rv_endo are not swapped"
+                )
+            sets[tag] = inside
+        a, vin, vout = sets[apex_tag], sets[in_tag], sets[out_tag]
+        name = _NAMES[v].lower()
+        wv = _solve(op, [(a, 1.0), (vin, 1.0), (vout, 0.0)], f"w_{name}", log)
+        if p.longitudinal.mode == "paper":
+            pb = _solve(op, [(a, 0.0), (vin, 1.0)], f"psi_basal_{name}", log)
+            po = _solve(op, [(a, 0.0), (vout, 1.0)], f"psi_ot_{name}", log)
+            gb = grads.nodal(pb, mask)
+            go = grads.nodal(po, mask)
+            wn = np.clip(wv, 0.0, 1.0)[:, None]
+            g = wn * gb + (1 - wn) * go
+            pv = np.clip(wv, 0, 1) * pb + (1 - np.clip(wv, 0, 1)) * po
+        else:
+            pv = _solve(op, [(a, 0.0), (vin, 1.0), (vout, 1.0)], f"psi_{name}", log)
+            pb = po = pv
+            g = grads.nodal(pv, mask)
+        own = node_v == v
+        psi_basal[own], psi_ot[own], psi[own], w[own] = pb[own], po[own], pv[own], wv[own]
+        grad_psi[own] = g[own]
+        side_grad[v], side_w[v] = g, np.clip(wv, 0.0, 1.0)
+        timings[f"fields_{name}"] = time.perf_counter() - t
+
+    # ---- 3. septal field
+    t = time.perf_counter()
+    sigma = _solve(op_all, [(interface_nodes, 1.0), (mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)],
+                   "sigma", log)
+    sigma = np.clip(sigma, 0.0, 1.0)
+    timings["sigma"] = time.perf_counter() - t
+
+    # ---- 4. basis with repair of degenerate directions
+    t = time.perf_counter()
+    grad_phi = grads.nodal(phi)
+    adj = _same_ventricle_adjacency(tets, node_v, n)
+    grad_psi, bad_l = repair_directions(grad_psi, adj)
+    e_l, _ = normalize(grad_psi)
+    e_t, bad_t = _transverse(grad_phi, e_l, adj)
+    e_c = np.cross(e_l, e_t)
+    w = np.clip(w, 0.0, 1.0)
+    depth = np.where(
+        node_v == LV,
+        (phi - tp.phi_lv_endo) / (tp.phi_epi - tp.phi_lv_endo),
+        (tp.phi_rv_endo - phi) / (tp.phi_rv_endo - tp.phi_epi),
+    )
+    depth = np.clip(depth, 0.0, 1.0)
+    timings["basis"] = time.perf_counter() - t
+
+    # ---- 5. angles
+    t = time.perf_counter()
+    alpha, beta = np.zeros(n), np.zeros(n)
+    rules = {LV: (p.lv, p.lvot), RV: (p.rv, p.rvot)}
+    for v in (LV, RV):
+        own = node_v == v
+        alpha[own], beta[own] = _angles(*rules[v], w[own], depth[own])
+    if p.trabeculae.enabled:
+        alpha = _trabeculae(alpha, depth, np.linalg.norm(grad_phi, axis=1), node_v, p)
+
+    septal_jump = np.zeros(len(interface_nodes))
+    if p.septum.mode != "none":
+        alpha, beta, septal_jump = _septum(
+            alpha, beta, sigma, node_v, interface_nodes, side_grad, side_w, grad_phi, phi, pts, rules, p
+        )
+    fiber, sheet, normal = rotate_basis(e_l, e_t, e_c, alpha, beta)
+    outward = np.where((node_v == LV)[:, None], e_t, -e_t)
+    helix = helix_angle(fiber, e_l, outward)
+    timings["rules"] = time.perf_counter() - t
+
+    thr = p.regions
+    region = node_v.astype(np.int8).copy()
+    region[(sigma >= thr.septum_sigma_threshold)] = 4
+    region[(w < thr.ot_w_threshold) & (node_v == LV)] = 2
+    region[(w < thr.ot_w_threshold) & (node_v == RV)] = 3
+    timings["total"] = time.perf_counter() - t0
+    return FiberResult(
+        fiber=fiber, sheet=sheet, normal=normal, alpha=alpha, beta=beta, phi=phi, depth=depth, w=w,
+        sigma=sigma, psi_basal=psi_basal, psi_ot=psi_ot, psi=psi, ventricle=node_v, region=region,
+        e_l=e_l, e_t=e_t, e_c=e_c, helix=helix, interface_nodes=interface_nodes, interface_faces=interface_faces,
+        septal_jump=septal_jump, tet_ventricle=tet_ventricle, params=p,
+        repaired={"e_l": int(bad_l.sum()), "e_t": int(bad_t.sum())}, solves=log, timings=timings,
+    )
+
+
+def _same_ventricle_adjacency(tets: np.ndarray, node_v: np.ndarray, n: int) -> sp.csr_matrix:
+    e = tets[:, TET_EDGES].reshape(-1, 2)
+    e = e[node_v[e[:, 0]] == node_v[e[:, 1]]]
+    a = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    a = (a + a.T).tocsr()
+    a.data[:] = 1.0
+    return a
+
+
+def _transverse(grad_phi: np.ndarray, e_l: np.ndarray, adj: sp.csr_matrix, rel_eps: float = 1e-3):
+    """e_t = ∇Φ without its e_l part; nodes where that is (nearly) zero are filled from neighbours."""
+    g = grad_phi - np.einsum("ij,ij->i", e_l, grad_phi)[:, None] * e_l
+    gn = np.linalg.norm(g, axis=1)
+    full = np.linalg.norm(grad_phi, axis=1)
+    scale = np.median(full[full > 0]) if (full > 0).any() else 1.0
+    valid = (gn > rel_eps * full) & (full > 1e-9 * scale)
+    bad = ~valid
+    if bad.any():
+        g = fill_from_neighbours(g, valid, adj)
+        g = g - np.einsum("ij,ij->i", e_l, g)[:, None] * e_l
+    e_t, _ = normalize(g)
+    return e_t, bad
+
+
+def _trabeculae(alpha, depth, gphi_norm, node_v, p: FiberParams) -> np.ndarray:
+    """Pull α towards 90° near the endocardium where |∇Φ| is small (authors' code, optional)."""
+    out = alpha.copy()
+    tp = p.trabeculae
+    for v in (LV, RV):
+        own = node_v == v
+        med = np.median(gphi_norm[own]) if own.any() else 0.0
+        if med <= 0 or tp.depth <= 0 or tp.gradient_ratio <= 0:
+            continue
+        s = np.clip(1 - gphi_norm / (tp.gradient_ratio * med), 0, 1) * np.clip(1 - depth / tp.depth, 0, 1)
+        s = np.where(own, s, 0.0)
+        out = out * (1 - s) + 90.0 * s
+    return out
+
+
+def _septum(alpha, beta, sigma, node_v, inodes, side_grad, side_w, grad_phi, phi, pts, rules, p: FiberParams):
+    """Septal blend (paper Eq. 5) with α_septal giving continuity (plus an optional jump)."""
+    tp = p.transmural
+    gp = grad_phi[inodes]
+    # LV and RV bases at the interface nodes, from each side's own gradients
+    el_l, et_l, ec_l = orthonormal_basis(side_grad[LV][inodes], gp)
+    el_r, et_r, ec_r = orthonormal_basis(side_grad[RV][inodes], gp)
+    d_l = np.clip((phi[inodes] - tp.phi_lv_endo) / (tp.phi_epi - tp.phi_lv_endo), 0, 1)
+    a_l, b_l = _angles(*rules[LV], side_w[LV][inodes], d_l)
+    gamma = signed_angle_about(el_l, el_r, et_l)
+    delta = p.septum.discontinuity if p.septum.mode == "discontinuity" else 0.0
+    a_r_target = a_l + gamma + delta
+    b_r_target = b_l
+    # nearest interface node of every node
+    _, j = cKDTree(pts[inodes]).query(pts)
+    a_sept = np.where(node_v == LV, a_l[j], a_r_target[j])
+    b_sept = np.where(node_v == LV, b_l[j], b_r_target[j])
+    # express the target as the equivalent axis (±180°) nearest the node's own α; the 180° turn flips β
+    k = np.round((alpha - a_sept) / 180.0)
+    a_sept = a_sept + 180.0 * k
+    b_sept = np.where(k.astype(np.int64) % 2 == 1, -b_sept, b_sept)
+    s = sigma
+    alpha_f = alpha * (1 - s) + a_sept * s
+    beta_f = beta * (1 - s) + b_sept * s
+    # jump between the two one-sided fibres at the interface
+    f_l, _, _ = rotate_basis(el_l, et_l, ec_l, a_l, b_l)
+    kk = np.round((a_l - a_r_target) / 180.0)
+    a_r = a_r_target + 180.0 * kk
+    b_r = np.where(kk.astype(np.int64) % 2 == 1, -b_r_target, b_r_target)
+    f_r, _, _ = rotate_basis(el_r, et_r, ec_r, a_r, b_r)
+    return alpha_f, beta_f, axis_angle_deg(f_l, f_r)
