@@ -82,9 +82,16 @@ def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     import pyamg
 
     smoother = ("gauss_seidel", {"sweep": "symmetric"})
-    ml = pyamg.smoothed_aggregation_solver(
-        A, symmetry="symmetric", max_coarse=500, presmoother=smoother, postsmoother=smoother
-    )
+    # pyamg estimates spectral radii from a random start vector drawn from numpy's global
+    # generator; a fixed seed (global state restored afterwards) makes results bit-identical
+    state = np.random.get_state()
+    try:
+        np.random.seed(20190101)
+        ml = pyamg.smoothed_aggregation_solver(
+            A, symmetry="symmetric", max_coarse=500, presmoother=smoother, postsmoother=smoother
+        )
+    finally:
+        np.random.set_state(state)
     return _krylov(A, ml.aspreconditioner(cycle="V"), tol, maxiter, "cg+amg")
 
 

@@ -185,7 +185,8 @@ class Mesh:
                 if isinstance(src, str) and src in self.point_sets:
                     nodes = sets.pop(src)
                     sets[target] = np.union1d(sets.get(target, np.zeros(0, np.int64)), nodes)
-                    continue
+                    if src not in self.tags:
+                        continue
                 if isinstance(src, str):
                     found = [i for i, n in enumerate(numbers) if name_of.get(int(n)) == src]
                     if not found:

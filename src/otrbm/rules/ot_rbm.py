@@ -17,7 +17,7 @@ Pipeline (paper Sec. 2.3; equations and conventions in the method notes §2–3)
 
 Septal modes: ``continuity`` — α_septal on the LV side is the LV rule's value at the
 nearest interface node; on the RV side it is that same fibre expressed in the RV
-basis (the LV angle plus the angle γ between the LV and RV e_l about e_t), so the
+basis (the LV angle corrected by the rotation between the LV and RV bases), so the
 two sides meet without a jump. β is blended the same way (the paper writes Eq. 5
 for α only; without β the tilt would jump). ``discontinuity`` adds a prescribed
 angle on the RV side; ``none`` skips the blend.
@@ -37,10 +37,10 @@ from ..fields.gradients import GradientOperator
 from ..fields.laplace import LaplaceOperator, LaplaceSolution
 from ..mesh.core import Mesh
 from ..mesh.tags import FIBER_TAGS
-from ..mesh.topology import TET_EDGES, interior_face_pairs
+from ..mesh.topology import TET_EDGES, interior_face_pairs, tet_components
 from .params import AngleSet, FiberParams
 from .repair import fill_from_neighbours, repair_directions
-from .rotation import axis_angle_deg, helix_angle, normalize, orthonormal_basis, rotate_basis, signed_angle_about
+from .rotation import axis_angle_deg, helix_angle, measured_angles, normalize, orthonormal_basis, rotate_basis
 
 LV, RV = 0, 1
 #: region codes of the ``region`` output array
@@ -62,7 +62,7 @@ class FiberResult:
     (degrees, from the circumferential direction towards the base, transmural axis
     out of the node's cavity; see :mod:`otrbm.rules.rotation`); ``interface_nodes``/``interface_faces``:
     the septal interface; ``septal_jump``: angle (degrees) between the LV-side and
-    RV-side fibre limits at each interface node.
+    RV-side limits of the fibre at each interface node (0 with septal continuity).
     """
 
     fiber: np.ndarray
@@ -121,12 +121,26 @@ def _axis_mean(vectors: np.ndarray, tets: np.ndarray) -> np.ndarray:
     return out
 
 
-def _angles(rule: AngleSet, ot: AngleSet, w: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """α, β (degrees) linear in w (1 → ventricle rule, 0 → outflow tract) and in depth d."""
-    a_endo = w * rule.alpha_endo + (1 - w) * ot.alpha_endo
-    a_epi = w * rule.alpha_epi + (1 - w) * ot.alpha_epi
-    b_endo = w * rule.beta_endo + (1 - w) * ot.beta_endo
-    b_epi = w * rule.beta_epi + (1 - w) * ot.beta_epi
+def _nearest_axis(a1: float, a0: float, b0: float) -> tuple[float, float]:
+    """The representative (α0 + 180k, ±β0) of the fibre axis (α0, β0) whose α is nearest a1."""
+    k = round((a1 - a0) / 180.0)
+    return a0 + 180.0 * k, (-b0 if k % 2 else b0)
+
+
+def _angles(rule: AngleSet, ot: AngleSet, w: np.ndarray, d: np.ndarray, nearest: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """α, β (degrees) linear in w (1 → ventricle rule, 0 → outflow tract) and in depth d (0 endo, 1 epi).
+
+    With ``nearest`` the outflow-tract values are first replaced by the equivalent
+    axis nearest the ventricle's values (``interpolation.outflow_axis``).
+    """
+    oa_endo, ob_endo, oa_epi, ob_epi = ot.alpha_endo, ot.beta_endo, ot.alpha_epi, ot.beta_epi
+    if nearest:
+        oa_endo, ob_endo = _nearest_axis(rule.alpha_endo, oa_endo, ob_endo)
+        oa_epi, ob_epi = _nearest_axis(rule.alpha_epi, oa_epi, ob_epi)
+    a_endo = w * rule.alpha_endo + (1 - w) * oa_endo
+    a_epi = w * rule.alpha_epi + (1 - w) * oa_epi
+    b_endo = w * rule.beta_endo + (1 - w) * ob_endo
+    b_epi = w * rule.beta_epi + (1 - w) * ob_epi
     return a_endo * (1 - d) + a_epi * d, b_endo * (1 - d) + b_epi * d
 
 
@@ -176,7 +190,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     t = time.perf_counter()
     rel = phi - tp.phi_epi
     tet_rel = rel[tets].mean(axis=1)
-    tet_ventricle = (tet_rel > 0).astype(np.int8)
+    tet_ventricle = _without_islands((tet_rel > 0).astype(np.int8), tets, n)
     node_mean = grads.average(tet_rel)
     node_v = np.where(rel != 0, rel > 0, node_mean > 0).astype(np.int8)
     touches = np.zeros((n, 2), dtype=bool)
@@ -276,17 +290,17 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     t = time.perf_counter()
     alpha, beta = np.zeros(n), np.zeros(n)
     rules = {LV: (p.lv, p.lvot), RV: (p.rv, p.rvot)}
+    nearest = p.interpolation.outflow_axis == "nearest"
     for v in (LV, RV):
         own = node_v == v
-        alpha[own], beta[own] = _angles(*rules[v], w[own], depth[own])
+        alpha[own], beta[own] = _angles(*rules[v], w[own], depth[own], nearest)
     if p.trabeculae.enabled:
         alpha = _trabeculae(alpha, depth, np.linalg.norm(grad_phi, axis=1), node_v, p)
 
-    septal_jump = np.zeros(len(interface_nodes))
+    limits = _interface_limits(interface_nodes, side_grad, side_w, grad_phi, phi, rules, p)
+    septal_jump = axis_angle_deg(limits[4], limits[5])
     if p.septum.mode != "none":
-        alpha, beta, septal_jump = _septum(
-            alpha, beta, sigma, node_v, interface_nodes, side_grad, side_w, grad_phi, phi, pts, rules, p
-        )
+        alpha, beta = _septum(alpha, beta, sigma, node_v, interface_nodes, limits, pts)
     fiber, sheet, normal = rotate_basis(e_l, e_t, e_c, alpha, beta)
     outward = np.where((node_v == LV)[:, None], e_t, -e_t)
     helix = helix_angle(fiber, e_l, outward)
@@ -305,6 +319,26 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
         septal_jump=septal_jump, tet_ventricle=tet_ventricle, params=p,
         repaired={"e_l": int(bad_l.sum()), "e_t": int(bad_t.sum())}, solves=log, timings=timings,
     )
+
+
+def _without_islands(tet_ventricle: np.ndarray, tets: np.ndarray, n: int) -> np.ndarray:
+    """Give small disconnected pieces of one ventricle's tets to the other ventricle.
+
+    Classifying tets by the sign of Φ can leave islands of a few tets (near the
+    interventricular grooves) cut off from their ventricle; the per-ventricle
+    Laplace problems would be singular there. Only the largest connected piece of
+    each ventricle is kept.
+    """
+    out = tet_ventricle.copy()
+    for v in (LV, RV):
+        idx = np.flatnonzero(out == v)
+        if len(idx) == 0:
+            continue
+        ncomp, label = tet_components(tets[idx], n)
+        if ncomp > 1:
+            keep = np.argmax(np.bincount(label))
+            out[idx[label != keep]] = 1 - v
+    return out
 
 
 def _same_ventricle_adjacency(tets: np.ndarray, node_v: np.ndarray, n: int) -> sp.csr_matrix:
@@ -346,34 +380,56 @@ def _trabeculae(alpha, depth, gphi_norm, node_v, p: FiberParams) -> np.ndarray:
     return out
 
 
-def _septum(alpha, beta, sigma, node_v, inodes, side_grad, side_w, grad_phi, phi, pts, rules, p: FiberParams):
-    """Septal blend (paper Eq. 5) with α_septal giving continuity (plus an optional jump)."""
+def _interface_limits(inodes, side_grad, side_w, grad_phi, phi, rules, p: FiberParams):
+    """One-sided fibres at the interface nodes and the RV angles that continue the LV fibre.
+
+    Returns ``(a_l, b_l, a_r, b_r, f_l, f_r)``: the LV rule's α, β at each interface
+    node (LV basis, LV depth), the α, β that give the same fibre in the RV basis
+    (read back with :func:`measured_angles`; plus the prescribed angle in
+    ``discontinuity`` mode), and the LV-side and RV-side limit fibres. With
+    ``septum.mode = "none"`` the RV side is the RV rule's own fibre there.
+    """
     tp = p.transmural
     gp = grad_phi[inodes]
-    # LV and RV bases at the interface nodes, from each side's own gradients
     el_l, et_l, ec_l = orthonormal_basis(side_grad[LV][inodes], gp)
     el_r, et_r, ec_r = orthonormal_basis(side_grad[RV][inodes], gp)
     d_l = np.clip((phi[inodes] - tp.phi_lv_endo) / (tp.phi_epi - tp.phi_lv_endo), 0, 1)
-    a_l, b_l = _angles(*rules[LV], side_w[LV][inodes], d_l)
-    gamma = signed_angle_about(el_l, el_r, et_l)
-    delta = p.septum.discontinuity if p.septum.mode == "discontinuity" else 0.0
-    a_r_target = a_l + gamma + delta
-    b_r_target = b_l
-    # nearest interface node of every node
+    nearest = p.interpolation.outflow_axis == "nearest"
+    a_l, b_l = _angles(*rules[LV], side_w[LV][inodes], d_l, nearest)
+    f_l, _, _ = rotate_basis(el_l, et_l, ec_l, a_l, b_l)
+    if p.septum.mode == "none":
+        d_r = np.clip((tp.phi_rv_endo - phi[inodes]) / (tp.phi_rv_endo - tp.phi_epi), 0, 1)
+        a_r, b_r = _angles(*rules[RV], side_w[RV][inodes], d_r, nearest)
+    else:
+        a_r, b_r = measured_angles(f_l, el_r, et_r, ec_r)
+        if p.septum.mode == "discontinuity":
+            a_r = a_r + p.septum.discontinuity
+    f_r, _, _ = rotate_basis(el_r, et_r, ec_r, a_r, b_r)
+    return a_l, b_l, a_r, b_r, f_l, f_r
+
+
+def _septum(alpha, beta, sigma, node_v, inodes, limits, pts):
+    """Septal blend (paper Eq. 5): every node takes α_septal, β_septal from its nearest interface node.
+
+    LV nodes use the LV rule's interface values, RV nodes the RV angles that continue
+    the LV fibre (:func:`_interface_limits`): the "correction angle" between the two
+    bases, exact even where e_l^LV and e_l^RV are not coplanar.
+    """
+    a_l, b_l, a_r, b_r = limits[:4]
     _, j = cKDTree(pts[inodes]).query(pts)
-    a_sept = np.where(node_v == LV, a_l[j], a_r_target[j])
-    b_sept = np.where(node_v == LV, b_l[j], b_r_target[j])
-    # express the target as the equivalent axis (±180°) nearest the node's own α; the 180° turn flips β
+    a_sept = np.where(node_v == LV, a_l[j], a_r[j])
+    b_sept = np.where(node_v == LV, b_l[j], b_r[j])
+    # use the equivalent axis (α ± 180°, which flips β) nearest the node's own α
     k = np.round((alpha - a_sept) / 180.0)
     a_sept = a_sept + 180.0 * k
     b_sept = np.where(k.astype(np.int64) % 2 == 1, -b_sept, b_sept)
-    s = sigma
-    alpha_f = alpha * (1 - s) + a_sept * s
-    beta_f = beta * (1 - s) + b_sept * s
-    # jump between the two one-sided fibres at the interface
-    f_l, _, _ = rotate_basis(el_l, et_l, ec_l, a_l, b_l)
-    kk = np.round((a_l - a_r_target) / 180.0)
-    a_r = a_r_target + 180.0 * kk
-    b_r = np.where(kk.astype(np.int64) % 2 == 1, -b_r_target, b_r_target)
-    f_r, _, _ = rotate_basis(el_r, et_r, ec_r, a_r, b_r)
-    return alpha_f, beta_f, axis_angle_deg(f_l, f_r)
+    return alpha * (1 - sigma) + a_sept * sigma, beta * (1 - sigma) + b_sept * sigma
+
+
+def septal_edge_jump(fiber: np.ndarray, node_v: np.ndarray, tets: np.ndarray, on_epi: np.ndarray) -> np.ndarray:
+    """Angle (degrees) between the fibres at the two ends of every mesh edge joining an LV node
+    to an RV node away from the epicardium: the fibre jump across the septal interface."""
+    e = np.sort(tets[:, TET_EDGES].reshape(-1, 2), axis=1)
+    e = np.unique(e, axis=0)
+    e = e[(node_v[e[:, 0]] != node_v[e[:, 1]]) & ~on_epi[e].any(axis=1)]
+    return axis_angle_deg(fiber[e[:, 0]], fiber[e[:, 1]])

@@ -44,6 +44,11 @@ class LongitudinalParams:
 
 
 @dataclass(frozen=True)
+class InterpolationParams:
+    outflow_axis: str = "nearest"
+
+
+@dataclass(frozen=True)
 class SeptumParams:
     mode: str = "continuity"
     discontinuity: float = 0.0
@@ -78,6 +83,7 @@ class FiberParams:
     rvot: AngleSet = AngleSet(90.0, 0.0, 0.0, 0.0)
     transmural: TransmuralParams = field(default_factory=TransmuralParams)
     longitudinal: LongitudinalParams = field(default_factory=LongitudinalParams)
+    interpolation: InterpolationParams = field(default_factory=InterpolationParams)
     septum: SeptumParams = field(default_factory=SeptumParams)
     trabeculae: TrabeculaeParams = field(default_factory=TrabeculaeParams)
     regions: RegionParams = field(default_factory=RegionParams)
@@ -90,6 +96,7 @@ class FiberParams:
 _CHOICES = {
     ("transmural", "valve_condition"): ("zero-flux", "endocardial"),
     ("longitudinal", "mode"): ("paper", "single"),
+    ("interpolation", "outflow_axis"): ("nearest", "as-written"),
     ("septum", "mode"): ("continuity", "discontinuity", "none"),
     ("solver", "method"): ("auto", "amg", "direct", "cg"),
 }
@@ -114,6 +121,11 @@ COMMENTS: dict[str, str] = {
     "valve_condition": "'zero-flux' (default: valve rims have no condition in Phi) or 'endocardial' (authors' "
     "code: MV/AV take the LV endo value, TV/PV the RV endo value)",
     "longitudinal": "Longitudinal direction (paper Eq. 1)",
+    "interpolation": "How alpha/beta go from the ventricle (w = 1) to the outflow tract (w = 0)",
+    "outflow_axis": "'nearest' (default): a fibre is an axis, so the outflow-tract angle is taken as the "
+    "equivalent axis (alpha +- 180, beta negated) nearest the ventricle's value: the LV endocardium turns "
+    "from H = +60 to longitudinal through H = +75, not through circumferential. 'as-written': interpolate "
+    "the numbers as given (LV alpha_endo -60 -> +90 passes through 0, circumferential, at w = 0.6)",
     "mode": "",
     "septum": "Septal interpolation alpha_final = alpha (1 - sigma) + alpha_septal sigma (paper Eq. 4)",
     "discontinuity": "degrees added on the RV side at the septal interface when mode = 'discontinuity'",

@@ -1,0 +1,55 @@
+"""``otrbm convert``: read a mesh in one format, write it in another (tags, point sets and data kept)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import add_mesh_input, load_mesh
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "convert",
+        help="convert a labelled mesh between .vtu, .vtk, .msh and openCARP",
+        description="Convert a labelled tetrahedral mesh between formats: VTK (.vtu, .vtk), Gmsh (.msh, "
+        "written as MSH 4.1) and openCARP (.pts/.elem/.lon plus <base>.<tag>.surf and <base>.<set>.vtx; "
+        "give the base name or either file). Boundary tags, their names, point sets and data arrays are "
+        "kept where the output format can hold them. Coordinates are in mm inside otrbm; openCARP files "
+        "are read and written in micrometres.",
+        epilog="examples:\n"
+        "  otrbm convert heart.msh heart.vtu\n"
+        "  otrbm convert heart.vtu out/heart.pts            openCARP heart.pts, heart.elem, heart.<tag>.surf\n"
+        "  otrbm convert tets.vtu heart.vtu --surface tags.vtp --labels lv_endo=1,rv_endo=2,epi=3\n"
+        "  otrbm convert mesh_mm.pts heart.vtu --units mm   openCARP input whose coordinates are in mm",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_mesh_input(p, "input")
+    p.add_argument("output", help="output file: .vtu, .vtk, .msh, or openCARP .pts/.elem/.carp/base name")
+    p.add_argument(
+        "--units",
+        choices=["um", "mm"],
+        help="length unit of the INPUT coordinates (default: um for openCARP, mm otherwise); "
+        "openCARP output is always written in um",
+    )
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args, reporter) -> int:
+    from ..io import read_mesh, write_mesh
+
+    with reporter.step(f"reading {args.input}"):
+        if args.input.startswith("builtin:"):
+            mesh = load_mesh(args.input, args.labels)
+        else:
+            mesh = read_mesh(args.input, labels=args.labels, surface=args.surface, units=args.units)
+    with reporter.step(f"writing {args.output}"):
+        write_mesh(mesh, args.output)
+    if not args.quiet:
+        tags = ", ".join(mesh.tag_names()) or "none"
+        print(
+            f"{args.input} -> {args.output}: {mesh.n_points} nodes, {mesh.n_tets} tets, "
+            f"{mesh.n_faces} boundary faces; tags: {tags}"
+        )
+    return 0

@@ -1,0 +1,255 @@
+"""openCARP text meshes: ``<base>.pts``, ``<base>.elem``, ``<base>.lon`` plus tag files.
+
+Files (``<base>`` is the path without extension):
+
+* ``.pts``: first line the node count, then ``x y z`` per node, in micrometres
+  (``units="um"``, the openCARP convention; ``units="mm"`` for files in mm);
+* ``.elem``: first line the element count, then ``Tt n0 n1 n2 n3 region`` per
+  element (0-based nodes; the region column is optional on read). Other element
+  types (``Tr``, ``Hx``, ``Py``, ``Pr``, ``Qd``, ...) are an error;
+* ``.lon``: first line ``1`` (fibre) or ``2`` (fibre and sheet), then one row per
+  ELEMENT (``fx fy fz [sx sy sz]``). Written from ``cell_data`` ``fiber``/``sheet``
+  as stored; or, when only ``point_data`` has them, averaged over each tet's four
+  nodes (signs aligned to the first node, since fibres are axial), the sheet made
+  orthogonal to the fibre, both normalised. Read back into ``cell_data``;
+* ``<base>.<name>.surf``: one file per face tag, first line the triangle count,
+  then ``Tr a b c``; ``<base>.surf`` (``Tr a b c [tag]``) is read too;
+* ``<base>.<name>.vtx``: one file per point set, count, ``intra``, node ids.
+
+Not carried: point/face data other than fibres, tag numbers (names are; on read
+canonical names get their canonical numbers, others numbers from 10 in name
+order), the face order across tags. ``.elem`` regions are read into
+``cell_data["region"]`` and written from it (0 without). Coordinates are written
+with 17 significant digits: with ``units="mm"`` points round-trip bit-exactly; with
+µm (x1000 on write, /1000 on read) about 2% of coordinates come back one ulp off.
+Writing does not delete tag files left by an earlier write to the same base.
+"""
+
+from __future__ import annotations
+
+import glob
+import io
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MeshFormatError
+from ..mesh.core import Mesh
+from ..mesh.tags import CANONICAL_TAGS
+from .atomic import atomic_paths
+from .interop import LabelSpec, assemble, scale_points, unit_factor
+
+PathLike = str | os.PathLike
+
+CARP_SUFFIXES = (".pts", ".elem", ".lon", ".carp")
+
+
+def carp_base(path: PathLike) -> Path:
+    """``heart.pts`` / ``heart.elem`` / ``heart.carp`` / ``heart`` -> ``heart``."""
+    path = Path(path)
+    return path.with_suffix("") if path.suffix.lower() in CARP_SUFFIXES else path
+
+
+def _read_text(path: Path, what: str) -> tuple[int, str]:
+    """``(count from the first line, rest of the file)``."""
+    if not path.is_file():
+        raise MeshFormatError(f"{path}: file not found (openCARP {what}). Fix: check the path and base name")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise MeshFormatError(f"{path}: binary data, expected an openCARP text {what} file") from None
+    head, _, body = text.partition("\n")
+    try:
+        count = int(head.split()[0])
+    except (ValueError, IndexError):
+        raise MeshFormatError(
+            f"{path}: first line {head[:40]!r} is not a count; expected an openCARP {what} file "
+            "(first line: number of entries)"
+        ) from None
+    return count, body
+
+
+def _numbers(body: str, count: int, width: int, dtype, path: Path, what: str) -> np.ndarray:
+    """Parse ``count`` rows of ``width`` whitespace-separated numbers (vectorised)."""
+    try:
+        values = np.loadtxt(io.StringIO(body), dtype=dtype, ndmin=2) if body.strip() else np.zeros((0, width))
+    except ValueError as exc:
+        raise MeshFormatError(f"{path}: unreadable {what} ({exc}). Fix: check the file is complete") from None
+    if values.shape != (count, width):
+        raise MeshFormatError(
+            f"{path}: expected {count} rows of {width} numbers ({what}), found {values.shape[0]} rows of "
+            f"{values.shape[1] if values.ndim == 2 else 0}. Fix: the file is truncated or malformed"
+        )
+    return values
+
+
+def _elements(path: Path, prefix: str, nodes: int, optional_extra: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Rows ``<prefix> n1..nk [extra]`` -> ``(connectivity (count, k), extra column or None)``."""
+    count, body = _read_text(path, f"{prefix} elements")
+    types = sorted(set(re.findall(r"^\s*([A-Za-z]+)", body, flags=re.M)))
+    if types and types != [prefix]:
+        other = [t for t in types if t != prefix]
+        kind = "tetrahedra" if prefix == "Tt" else "triangles"
+        raise MeshFormatError(
+            f"{path}: element type(s) {other} found; only {prefix!r} ({kind}) are supported. "
+            "Fix: convert the mesh to linear tetrahedra (e.g. meshtool)"
+        )
+    body = re.sub(rf"^\s*{prefix}\b", "", body, flags=re.M)
+    first = body.strip().split("\n", 1)[0].split()
+    width = len(first) if first else nodes
+    if width not in ((nodes, nodes + 1) if optional_extra else (nodes,)):
+        raise MeshFormatError(f"{path}: rows have {width} numbers after {prefix!r}, expected {nodes} or {nodes + 1}")
+    values = _numbers(body, count, width, np.int64, path, f"{prefix} elements")
+    return values[:, :nodes], (values[:, nodes] if width > nodes else None)
+
+
+def read_carp(path: PathLike, labels: LabelSpec = None, units: str | None = None) -> Mesh:
+    """Read ``<base>.pts`` + ``<base>.elem`` (+ ``.lon``, ``.surf``, ``.vtx``); see the module docstring."""
+    base = carp_base(path)
+    pts_path, elem_path = base.with_name(base.name + ".pts"), base.with_name(base.name + ".elem")
+    count, body = _read_text(pts_path, "points")
+    points = _numbers(body, count, 3, np.float64, pts_path, "node coordinates")
+    points = scale_points(points, units, default="um")
+    tets, region = _elements(elem_path, "Tt", 4, optional_extra=True)
+    cell_data = {"region": np.zeros(len(tets), np.int64) if region is None else region}
+
+    lon_path = base.with_name(base.name + ".lon")
+    if lon_path.is_file():
+        cell_data.update(_read_lon(lon_path, len(tets)))
+
+    # surfaces: <base>.surf (optional tag column), then <base>.<name>.surf
+    parts, names = [], {}
+    whole = base.with_name(base.name + ".surf")
+    if whole.is_file():
+        tri, tag = _elements(whole, "Tr", 3, optional_extra=True)
+        parts.append((tri, np.ones(len(tri), np.int32) if tag is None else tag.astype(np.int32)))
+    used = set(np.unique(parts[0][1]).tolist()) if parts else set()
+    fresh = max([*used, *CANONICAL_TAGS.values()]) + 1
+
+    def number_for(name: str) -> int:
+        nonlocal fresh
+        if name in names:
+            return names[name]
+        number = CANONICAL_TAGS.get(name)
+        if number is None or number in used:
+            number, fresh = fresh, fresh + 1
+        used.add(number)
+        return number
+
+    for name in sorted(_tag_files(base, ".surf")):
+        tri, _ = _elements(base.with_name(f"{base.name}.{name}.surf"), "Tr", 3, optional_extra=True)
+        names[name] = number_for(name)
+        parts.append((tri, np.full(len(tri), names[name], np.int32)))
+    tri = np.concatenate([p[0] for p in parts]) if parts else None
+    tri_tag = np.concatenate([p[1] for p in parts]) if parts else None
+
+    vert, vert_tag, point_names = [], [], {}
+    for name in sorted(_tag_files(base, ".vtx")):
+        nodes = _read_vtx(base.with_name(f"{base.name}.{name}.vtx"))
+        point_names[name] = number_for(name)
+        vert.append(nodes)
+        vert_tag.append(np.full(len(nodes), point_names[name], np.int32))
+    return assemble(
+        points, tets, tri, tri_tag,
+        np.concatenate(vert) if vert else None, np.concatenate(vert_tag) if vert else None,
+        names, point_names, {}, cell_data, {}, labels=labels, source=str(base),
+    )  # fmt: skip
+
+
+def _tag_files(base: Path, suffix: str) -> list[str]:
+    """Tag names of ``<base>.<name><suffix>`` files (names without dots, e.g. not ``x.surf.vtx``)."""
+    prefix = base.name + "."
+    return [
+        p.name[len(prefix) : -len(suffix)]
+        for p in base.parent.glob(f"{glob.escape(prefix)}*{suffix}")
+        if "." not in p.name[len(prefix) : -len(suffix)] and len(p.name) > len(prefix) + len(suffix)
+    ]
+
+
+def _read_vtx(path: Path) -> np.ndarray:
+    count, body = _read_text(path, "vertex list")
+    lines = body.split("\n", 1)
+    if lines and lines[0].strip() in ("intra", "extra"):
+        body = lines[1] if len(lines) > 1 else ""
+    return _numbers(body, count, 1, np.int64, path, "vertex ids")[:, 0]
+
+
+def _read_lon(path: Path, n_elements: int) -> dict[str, np.ndarray]:
+    text = path.read_text()
+    head, _, body = text.partition("\n")
+    if len(head.split()) in (3, 6):  # old files without the header line
+        body, head = text, str(len(head.split()) // 3)
+    try:
+        n_dirs = int(head.split()[0])
+    except (ValueError, IndexError):
+        raise MeshFormatError(
+            f"{path}: first line {head[:40]!r} should be 1 or 2 (number of fibre directions)"
+        ) from None
+    values = _numbers(body, n_elements, 3 * n_dirs, np.float64, path, "fibre directions, one row per element")
+    out = {"fiber": values[:, :3]}
+    if n_dirs == 2:
+        out["sheet"] = values[:, 3:6]
+    return out
+
+
+def element_fibres(mesh: Mesh) -> dict[str, np.ndarray]:
+    """Per-element ``fiber`` (and ``sheet``) for ``.lon``: cell data as stored, else averaged point data."""
+    if "fiber" in mesh.cell_data:
+        keys = ("fiber", "sheet") if "sheet" in mesh.cell_data else ("fiber",)
+        return {k: np.asarray(mesh.cell_data[k], np.float64).reshape(-1, 3) for k in keys}
+    if "fiber" not in mesh.point_data:
+        return {}
+
+    def average(name: str) -> np.ndarray:
+        v = np.asarray(mesh.point_data[name], np.float64).reshape(-1, 3)[mesh.tets]  # (M, 4, 3)
+        sign = np.where(np.einsum("mkj,mj->mk", v, v[:, 0]) < 0, -1.0, 1.0)
+        return (v * sign[..., None]).mean(axis=1)
+
+    def normalised(a: np.ndarray) -> np.ndarray:
+        n = np.linalg.norm(a, axis=1, keepdims=True)
+        return np.divide(a, n, out=np.zeros_like(a), where=n > 0)
+
+    f = normalised(average("fiber"))
+    out = {"fiber": f}
+    if "sheet" in mesh.point_data:
+        s = average("sheet")
+        out["sheet"] = normalised(s - np.einsum("ij,ij->i", s, f)[:, None] * f)
+    return out
+
+
+def write_carp(mesh: Mesh, path: PathLike, units: str | None = None) -> None:
+    """Write openCARP files for ``mesh`` at base ``path`` (all files appear together or none)."""
+    base = carp_base(path)
+    factor = unit_factor(units, "um")
+    points = mesh.points * round(1 / factor) if factor < 1 else mesh.points / factor
+    region = np.asarray(mesh.cell_data.get("region", np.zeros(mesh.n_tets)))
+    if not np.issubdtype(region.dtype, np.integer) and not np.array_equal(region, np.round(region)):
+        raise MeshFormatError(f"{base}.elem: cell_data 'region' must be integers to be written as .elem regions")
+    fibres = element_fibres(mesh)
+    # file suffix -> (rows, row format, header line(s))
+    files: dict[str, tuple[np.ndarray, str, str]] = {
+        ".pts": (points, "%.17g %.17g %.17g", str(mesh.n_points)),
+        ".elem": (np.column_stack([mesh.tets, region.astype(np.int64)]), "Tt %d %d %d %d %d", str(mesh.n_tets)),
+    }
+    if fibres:
+        lon = np.column_stack(list(fibres.values()))
+        files[".lon"] = (lon, " ".join(["%.17g"] * lon.shape[1]), str(len(fibres)))
+    for name in mesh.tags:
+        _check_name(name)
+        faces = mesh.faces_of(name)
+        files[f".{name}.surf"] = (faces, "Tr %d %d %d", str(len(faces)))
+    for name, nodes in mesh.point_sets.items():
+        _check_name(name)
+        files[f".{name}.vtx"] = (np.asarray(nodes)[:, None], "%d", f"{len(nodes)}\nintra")
+    with atomic_paths([base.with_name(base.name + suffix) for suffix in files]) as tmps:
+        for tmp, (values, fmt, header) in zip(tmps, files.values()):
+            np.savetxt(tmp, values, fmt=fmt, header=header, comments="")
+
+
+def _check_name(name: str) -> None:
+    if not name or "." in name or "/" in name or os.sep in name:
+        raise MeshFormatError(
+            f"tag name {name!r} cannot be an openCARP file name part (no dots or slashes). Fix: rename the tag"
+        )
