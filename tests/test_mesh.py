@@ -152,3 +152,22 @@ def test_cli_info_json_and_check_exit_codes(capsys, tmp_path):
     assert "unknown built-in" in capsys.readouterr().err
     assert main(["check", "builtin:shell", "--quiet"]) == 0
     assert capsys.readouterr().out == ""
+
+
+def test_uniform_refinement_is_conforming_and_keeps_tags():
+    from otrbm.mesh.refine import refine_uniform
+
+    m = ellipsoidal_shell(2, 6, 12)
+    r = refine_uniform(m)
+    assert r.n_tets == 8 * m.n_tets
+    assert np.isclose(r.volume(), m.volume())  # midpoints of straight edges: same polyhedron
+    assert (r.tet_volumes() > 0).all()
+    fixed, rep = check_mesh(r, required_tags=["lv_endo", "epi"])
+    assert rep.ok, str(rep)
+    faces, _ = boundary_faces(r.tets, r.n_points)
+    assert len(faces) == 4 * len(boundary_faces(m.tets, m.n_points)[0]) == r.n_faces
+    for name in m.tags:
+        assert r.face_mask(name).sum() == 4 * m.face_mask(name).sum()
+        assert np.isclose(r.face_areas(r.faces_of(name)).sum(), m.face_areas(m.faces_of(name)).sum())
+    s = r.point_data["transmural_coordinate"]
+    assert s.min() == 0 and s.max() == 1 and r.n_points > m.n_points

@@ -78,20 +78,29 @@ def _edge_values(G: np.ndarray, vol: np.ndarray, conductivity: np.ndarray | None
     return vals
 
 
-def stiffness(points: np.ndarray, tets: np.ndarray, conductivity: np.ndarray | None = None) -> sp.csr_matrix:
+def stiffness(
+    points: np.ndarray,
+    tets: np.ndarray,
+    conductivity: np.ndarray | None = None,
+    gradients: tuple[np.ndarray, np.ndarray] | None = None,
+) -> sp.csr_matrix:
     """Assemble the P1 stiffness matrix (N × N CSR, N = len(points)).
 
     ``conductivity`` is optional per-tet (M,) scalars or (M, 3, 3) symmetric tensors
     D (mm²/ms or dimensionless); the matrix is then ∫ ∇φ_i·D∇φ_j. Off-diagonal
     entries are summed per edge; the diagonal is minus the row sum, so rows sum
     to zero exactly. Rows of nodes not referenced by ``tets`` are empty.
+    ``gradients`` optionally passes ``gradient_components(points, tets)`` already computed.
     """
     n = len(points)
     idx = np.int32 if n < 2**31 - 1 else np.int64
     rows, cols, data = [], [], []
     for start in range(0, len(tets), _CHUNK):
         t = tets[start : start + _CHUNK]
-        G, vol = gradient_components(points, t)
+        if gradients is None:
+            G, vol = gradient_components(points, t)
+        else:
+            G, vol = gradients[0][:, start : start + _CHUNK], gradients[1][start : start + _CHUNK]
         cond = None if conductivity is None else np.asarray(conductivity)[start : start + _CHUNK]
         vals = _edge_values(G, vol, cond).ravel()
         i, j = t[:, TET_EDGES[:, 0]].ravel(), t[:, TET_EDGES[:, 1]].ravel()
@@ -133,6 +142,8 @@ class LaplaceOperator:
     tet_mask : optional boolean mask or index array selecting the subdomain's tets.
     solver : ``"auto"``, ``"amg"``, ``"direct"`` or ``"cg"`` (see :mod:`otrbm.fields.solvers`).
     tol : relative residual tolerance of iterative solves.
+    conductivity : optional per-tet scalars (M,) or tensors (M, 3, 3) for all tets.
+    gradients : optional ``gradient_components(points, tets)`` for all tets, to skip recomputing them.
     """
 
     def __init__(
@@ -143,6 +154,7 @@ class LaplaceOperator:
         solver: str = "auto",
         tol: float = 1e-10,
         conductivity: np.ndarray | None = None,
+        gradients: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         t0 = time.perf_counter()
         self.n = len(points)
@@ -151,7 +163,9 @@ class LaplaceOperator:
             raise LabelError("the subdomain has no tetrahedra. Fix: check the labels that define it")
         cond = conductivity if conductivity is None or tet_mask is None else np.asarray(conductivity)[tet_mask]
         self.domain_nodes = np.flatnonzero(np.bincount(sub.reshape(-1), minlength=self.n))
-        self.K = stiffness(points, sub, cond)
+        if gradients is not None and tet_mask is not None:
+            gradients = (gradients[0][:, tet_mask], gradients[1][tet_mask])
+        self.K = stiffness(points, sub, cond, gradients)
         self.solver = solver
         self.tol = tol
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, sp.csr_matrix, Solve, str]] = {}

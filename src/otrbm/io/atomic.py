@@ -18,6 +18,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or "".join(target.suffixes), dir=target.parent)
     os.close(fd)
+    _umask_mode(tmp)
     try:
         yield Path(tmp)
         os.replace(tmp, target)
@@ -36,6 +37,7 @@ def atomic_paths(paths: list[str | os.PathLike]):
             t.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{t.name}.", suffix="".join(t.suffixes), dir=t.parent)
             os.close(fd)
+            _umask_mode(tmp)
             tmps.append(Path(tmp))
         yield tmps
         for tmp, t in zip(tmps, targets):
@@ -44,3 +46,10 @@ def atomic_paths(paths: list[str | os.PathLike]):
         for tmp in tmps:
             if tmp.exists():
                 tmp.unlink()
+
+
+def _umask_mode(path: str) -> None:
+    """Give a temporary file the permissions a normal ``open`` would (mkstemp makes it 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)

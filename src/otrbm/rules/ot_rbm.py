@@ -175,8 +175,9 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
 
     # ---- 1. transmural field, ventricles, septal interface
     t = time.perf_counter()
-    op_all = LaplaceOperator(pts, tets, solver=method, tol=tol)
     grads = GradientOperator(pts, tets)
+    shared = (grads.G, grads.volumes)
+    op_all = LaplaceOperator(pts, tets, solver=method, tol=tol, gradients=shared)
     tp = p.transmural
     dir_phi = []
     if tp.valve_condition == "endocardial":
@@ -225,7 +226,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     for v in (LV, RV):
         t = time.perf_counter()
         mask = tet_ventricle == v
-        op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol)
+        op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol, gradients=shared)
         dom = np.zeros(n, dtype=bool)
         dom[op.domain_nodes] = True
         apex_tag, in_tag, out_tag = _VALVES[v]

@@ -1,0 +1,76 @@
+"""``otrbm generate``: mesh the built-in idealised biventricle (both outflow tracts, four valves), labelled."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import ParameterError
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "generate",
+        help="generate the built-in idealised biventricle with outflow tracts (labelled tet mesh)",
+        description="Generate an idealised biventricular myocardium with both outflow tracts and the "
+        "mitral, aortic, tricuspid and pulmonary valve openings, meshed with tetrahedra (gmsh) and "
+        "labelled with the canonical tags lv_endo, rv_endo, epi, mv, av, tv, pv, lv_apex, rv_apex. "
+        "No input data is needed. Axes (mm): +z apex->base (base plane z = 0), +x towards the "
+        "patient's right (RV side), +y anterior. The same parameters always give the same mesh.",
+        epilog="examples:\n"
+        "  otrbm generate -o heart.vtu                    default heart, 2 mm edges (~12k nodes)\n"
+        "  otrbm generate -o heart.vtu --size 1           finer: ~70k nodes, ~320k tets\n"
+        "  otrbm generate --print-params > heart.toml     write the parameters, edit, then:\n"
+        "  otrbm generate -o big.msh --params heart.toml  (keys = parameter names, e.g. lv_wall = 9.0)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("-o", "--output", help="output mesh: .vtu, .vtk, .msh or openCARP base name / .pts")
+    p.add_argument("--size", type=float, metavar="H", help="target tetrahedron edge length in mm (default 2)")
+    p.add_argument(
+        "--params", metavar="TOML", help="TOML file of shape parameters (keys as in --print-params; missing keys keep "
+        "their defaults; an optional [heart] table is accepted)"
+    )
+    p.add_argument("--print-params", action="store_true", help="print the parameters as TOML and exit")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args, reporter) -> int:
+    from ..mesh.heart import HeartParams, load_heart_params
+
+    params = load_heart_params(args.params) if args.params else HeartParams()
+    if args.size is not None:
+        params = HeartParams.from_dict({"size": args.size}, params)
+    if args.print_params:
+        print(params_toml(params), end="")
+        return 0
+    if not args.output:
+        raise ParameterError("no output file. Fix: give one with -o, e.g. otrbm generate -o heart.vtu")
+
+    from ..io import write_mesh
+    from ..mesh.heart import generate_heart
+
+    with reporter.step("meshing"):
+        mesh = generate_heart(params)
+    with reporter.step(f"writing {args.output}"):
+        write_mesh(mesh, args.output)
+    if not args.quiet:
+        print(
+            f"{args.output}: {mesh.n_points} nodes, {mesh.n_tets} tets, {mesh.n_faces} boundary faces, "
+            f"{mesh.volume() / 1000:.1f} ml; tags: {', '.join(mesh.tag_names())}"
+        )
+    return 0
+
+
+def params_toml(params) -> str:
+    """``params`` as a TOML document: one ``key = value  # meaning`` line per field."""
+    from dataclasses import fields
+
+    from ..mesh.heart import param_docs
+
+    docs = param_docs()
+    lines = ["# otrbm generate --params FILE: idealised heart shape (lengths mm, angles degrees)"]
+    for f in fields(params):
+        doc = docs.get(f.name, "")
+        lines.append(f"{f.name} = {getattr(params, f.name)!r}" + (f"  # {doc}" if doc else ""))
+    return "\n".join(lines) + "\n"
