@@ -244,11 +244,16 @@ class Mesh:
 
         return from_meshio(m, labels=labels)
 
-    def to_pyvista(self):
-        """Convert to a :class:`pyvista.UnstructuredGrid` of the tetrahedra (point and cell data attached)."""
+    def to_pyvista(self, boundary: bool = True):
+        """Convert to a :class:`pyvista.UnstructuredGrid` (point and cell data attached).
+
+        With ``boundary`` (default) the tagged faces and point sets are included as
+        triangle/vertex cells with a ``tag`` cell array; ``boundary=False`` gives the
+        tetrahedra alone (for plotting and VTK filters).
+        """
         from ..io.interop import to_pyvista
 
-        return to_pyvista(self)
+        return to_pyvista(self, boundary=boundary)
 
     @classmethod
     def from_pyvista(cls, grid, labels=None) -> Mesh:

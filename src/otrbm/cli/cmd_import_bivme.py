@@ -1,0 +1,76 @@
+"""``otrbm import-bivme``: a biv-me / UK Biobank atlas shape -> labelled tetrahedral mesh."""
+
+from __future__ import annotations
+
+import argparse
+
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "import-bivme",
+        help="tetrahedral mesh of a biv-me / UK Biobank biventricular shape (control points)",
+        description="Evaluate a biv-me subdivision-surface shape (388 control points, or 5810 surface "
+        "points), mesh its wall with gmsh at the target edge length and label the boundary: lv_endo, "
+        "rv_endo (septum + free wall), epi, the four valve rims mv/av/tv/pv and the two apices. "
+        "The biv-me region of every boundary face is kept as the face array 'bivme_region'. "
+        "Prints the units assumed, the mesh size and the wall/cavity volumes (mL).",
+        epilog="examples:\n"
+        "  otrbm import-bivme fits/patient1_model_frame_000.txt -o heart.vtu\n"
+        "  otrbm import-bivme model/model.txt --units cm --size 1.5 -o template.vtu\n"
+        "  otrbm import-bivme surface.txt --surface-points --model biv-me/model -o heart.msh",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("control_points", metavar="CONTROL_POINTS",
+                   help="388 control points: whitespace 'x y z' rows (model.txt) or CSV with header x,y,z[,Frame]")
+    p.add_argument("--model", metavar="DIR", default=None,
+                   help="biv-me model folder with subdivision_matrix_sparse.mat, ETIndicesSorted.txt, "
+                   "ETIndicesMaterials.txt (default: $OTRBM_BIVME_MODEL or ../shared/data/biv-me/model)")
+    p.add_argument("--size", metavar="H", type=float, default=1.0, help="target edge length in mm (default 1.0)")
+    p.add_argument("--surface-points", action="store_true",
+                   help="the file holds the 5810 surface points instead of the 388 control points")
+    p.add_argument("--units", choices=("auto", "mm", "cm"), default="auto",
+                   help="units of the file (default auto: decided from the shape's size and reported)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="gmsh threads (default 1: reproducible output; more is faster but not bit-identical)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE",
+                   help="output mesh (.vtu, .vtk, .msh, openCARP base name); written only on success")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args, reporter) -> int:
+    from ..io import write_mesh
+    from ..mesh.bivme import (
+        bivme_surface,
+        cavity_volumes,
+        load_bivme_model,
+        mesh_bivme_surface,
+        read_control_points,
+        wall_enclosed_volume,
+    )
+
+    with reporter.step("reading the biv-me model and control points"):
+        model = load_bivme_model(args.model)
+        pts, info = read_control_points(args.control_points, units=args.units, surface_points=args.surface_points)
+        x = bivme_surface(pts, model, surface_points=args.surface_points)
+    if info.units_how != "given" and info.scale != 1.0:
+        reporter.warn(f"{info.units_line()}; pass --units mm if that is wrong")
+    else:
+        reporter.info(info.units_line())
+    with reporter.step(f"meshing the wall at {args.size:g} mm"):
+        mesh = mesh_bivme_surface(x, model, size=args.size, threads=args.threads)
+    cav = cavity_volumes(x, model)
+    info.size = args.size
+    info.wall_volume = wall_enclosed_volume(x, model)
+    info.lv_cavity, info.rv_cavity = cav["lv"], cav["rv"]
+    info.myocardium_volume = mesh.volume()
+    info.n_points, info.n_tets = mesh.n_points, mesh.n_tets
+    with reporter.step(f"writing {args.output}"):
+        write_mesh(mesh, args.output)  # atomic: no file is left behind on failure
+    if not args.quiet:
+        for line in info.summary():
+            print(line)
+        print(f"wrote {args.output}")
+    return 0
