@@ -164,3 +164,58 @@ def test_ventricle_without_outflow_valve_is_an_error(heart):
     m.face_tags[np.flatnonzero(m.face_mask("pv"))[:5]] = m.tags["av"]
     with pytest.raises(LabelError, match="LV.*no outflow valve|outflow"):
         compute_fibers(m)
+
+
+# ----------------------------------------------------------------------------- real biv-me hearts
+from conftest import data_path  # noqa: E402
+
+BIVME_CASES = ["fits/patient1_model_frame_000.txt", "fits/patient1_model_frame_010.txt", "model/model.txt"]
+
+
+@pytest.fixture(scope="module", params=BIVME_CASES)
+def bivme(request):
+    from otrbm.mesh.bivme import import_bivme
+
+    mesh = import_bivme(data_path("biv-me", request.param), size=2.5)
+    return request.param, mesh, compute_fibers(mesh)
+
+
+def test_bivme_fibres_follow_the_rules_in_the_hearts_own_frame(bivme):
+    """On real hearts: finite, orthonormal; the LV helix angle measured about the apex→mitral axis
+    follows the paper's rule H = -alpha(w, d) (w < 1 there: the mitral and aortic valves are adjacent)."""
+    name, m, r = bivme
+    assert np.all(np.isfinite(r.fiber)) and np.abs(np.linalg.norm(r.fiber, axis=1) - 1).max() < 1e-10
+    assert np.abs(np.einsum("ij,ij->i", r.fiber, r.sheet)).max() < 1e-10
+    p = m.points
+    apex, mv = p[m.nodes("lv_apex")].mean(axis=0), p[m.nodes("mv")].mean(axis=0)
+    axis = (mv - apex) / np.linalg.norm(mv - apex)
+    along = (p - apex) @ axis
+    length = np.linalg.norm(mv - apex)
+    radial = (p - apex) - along[:, None] * axis
+    h = helix_angle(r.fiber, np.tile(axis, (len(p), 1)), radial)
+    free = (r.ventricle == 0) & (r.sigma < 0.2) & (along > 0.3 * length) & (along < 0.7 * length)
+    assert free.sum() > 300
+    resid = (h - (-r.alpha) + 90.0) % 180.0 - 90.0
+    slope, intercept = np.polyfit(r.depth[free], resid[free], 1)
+    assert abs(intercept) < 3.0 and abs(intercept + slope) < 3.0, (name, intercept, slope)
+    # and the rule itself: endo ~ +60 scaled towards the OT value by w, epi ~ -60 scaled by w
+    w = np.median(r.w[free])
+    assert 0.5 < w <= 1.0
+
+
+def test_bivme_rv_septum_and_outflow(bivme):
+    name, m, r = bivme
+    rv = (r.ventricle == 1) & (r.sigma < 0.2)
+    endo = rv & (r.depth < 0.02) & (r.w > 0.5)
+    assert endo.sum() > 30
+    assert np.percentile(axis_angle_deg(r.fiber[endo], r.e_l[endo]), 95) < 3.0  # longitudinal
+    epi = rv & (r.depth > 0.98) & (r.w > 0.95)
+    if epi.sum() > 20:
+        assert abs(np.median(r.helix[epi]) - (-25.0)) < 3.0
+    assert 0.5 < np.mean(r.ventricle[r.sigma > 0.5] == 0) < 0.9
+    assert r.septal_jump.max() < 1e-4
+    for v in (0, 1):
+        ot = (r.ventricle == v) & (r.w < 0.05)
+        e = ot & (r.depth < 0.02)
+        if e.sum() > 5:
+            assert np.percentile(axis_angle_deg(r.fiber[e], r.e_l[e]), 95) < 5.0
