@@ -1,0 +1,64 @@
+"""The fibres CLI: outputs, formats, atomic failure, and the demo (the README's main job)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from otrbm.cli.main import main
+from otrbm.io import read_mesh, write_mesh
+
+
+@pytest.fixture(scope="module")
+def heart_file(tmp_path_factory):
+    from otrbm.mesh.heart import generate_heart
+
+    path = tmp_path_factory.mktemp("h") / "heart.vtu"
+    write_mesh(generate_heart(size=3.0), path)
+    return path
+
+
+def test_fibers_cli_writes_all_fields(heart_file, tmp_path, capsys):
+    out = tmp_path / "fibers.vtu"
+    summary = tmp_path / "s.json"
+    assert main(["fibers", str(heart_file), "-o", str(out), "--cell-data", "--summary", str(summary)]) == 0
+    m = read_mesh(out)
+    for name in ("fiber", "sheet", "normal", "phi", "depth", "w", "sigma", "psi_basal", "psi_ot", "ventricle",
+                 "region", "alpha", "beta", "helix"):
+        assert name in m.point_data, name
+    assert m.cell_data["fiber"].shape == (m.n_tets, 3)
+    assert np.allclose(np.linalg.norm(m.cell_data["fiber"], axis=1), 1.0)
+    s = json.loads(summary.read_text())
+    assert s["nodes"] == m.n_points and len(s["solves"]) == 8 and "LVOT" in s["regions"]
+    assert "fibres on" in capsys.readouterr().out
+
+
+def test_fibers_cli_carp_output(heart_file, tmp_path):
+    out = tmp_path / "heart.vtu"
+    assert main(["fibers", str(heart_file), "-o", str(out), "--format", "carp", "-q"]) == 0
+    lon = (tmp_path / "heart.lon").read_text().split("\n")
+    assert lon[0].strip() in ("1", "2")
+    assert (tmp_path / "heart.pts").exists() and (tmp_path / "heart.elem").exists()
+    m = read_mesh(out)
+    assert len([l for l in lon[1:] if l.strip()]) == m.n_tets
+
+
+def test_fibers_cli_bad_params_and_missing_tag_leave_no_output(heart_file, tmp_path, capsys):
+    out = tmp_path / "f.vtu"
+    bad = tmp_path / "p.toml"
+    bad.write_text("[lv]\nalpha_endo = 500\n")
+    assert main(["fibers", str(heart_file), "-o", str(out), "--params", str(bad)]) == 2
+    assert "lv.alpha_endo = 500.0 is out of range" in capsys.readouterr().err
+    assert main(["fibers", "builtin:shell", "-o", str(out)]) == 2
+    assert "rv_endo" in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.glob(".f.vtu*"))
+
+
+def test_demo_runs_the_main_job(tmp_path):
+    assert main(["demo", "-o", str(tmp_path / "demo"), "--size", "3", "-q"]) == 0
+    d = tmp_path / "demo"
+    for f in ("heart.vtu", "fibers.vtu", "fibers.png", "summary.json"):
+        assert (d / f).stat().st_size > 0, f
+    assert (d / "fibers.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
