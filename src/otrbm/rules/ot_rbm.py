@@ -25,11 +25,13 @@ angle on the RV side; ``none`` skips the blend.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import LabelError
@@ -37,7 +39,7 @@ from ..fields.gradients import GradientOperator
 from ..fields.laplace import LaplaceOperator, LaplaceSolution
 from ..mesh.core import Mesh
 from ..mesh.tags import FIBER_TAGS
-from ..mesh.topology import TET_EDGES, interior_face_pairs, tet_components
+from ..mesh.topology import TET_EDGES, interior_face_pairs
 from .params import AngleSet, FiberParams
 from .repair import fill_from_neighbours, repair_directions
 from .rotation import axis_angle_deg, helix_angle, measured_angles, normalize, orthonormal_basis, rotate_basis
@@ -191,7 +193,8 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     t = time.perf_counter()
     rel = phi - tp.phi_epi
     tet_rel = rel[tets].mean(axis=1)
-    tet_ventricle = _without_islands((tet_rel > 0).astype(np.int8), tets, n)
+    faces, pairs = interior_face_pairs(tets, n)
+    tet_ventricle = _without_islands((tet_rel > 0).astype(np.int8), pairs)
     node_mean = grads.average(tet_rel)
     node_v = np.where(rel != 0, rel > 0, node_mean > 0).astype(np.int8)
     touches = np.zeros((n, 2), dtype=bool)
@@ -205,7 +208,6 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
                 f"no {_NAMES[v]} tetrahedra: Φ has no {'negative' if v == LV else 'positive'} region. "
                 "Fix: check that lv_endo and rv_endo are the right surfaces"
             )
-    faces, pairs = interior_face_pairs(tets, n)
     on_epi = np.zeros(n, dtype=bool)
     on_epi[mesh.nodes("epi")] = True
     cut = (tet_ventricle[pairs[:, 0]] != tet_ventricle[pairs[:, 1]]) & ~on_epi[faces].any(axis=1)
@@ -273,7 +275,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     # ---- 4. basis with repair of degenerate directions
     t = time.perf_counter()
     grad_phi = grads.nodal(phi)
-    adj = _same_ventricle_adjacency(tets, node_v, n)
+    adj = functools.cache(lambda: _same_ventricle_adjacency(tets, node_v, n))  # built only if a repair is needed
     grad_psi, bad_l = repair_directions(grad_psi, adj)
     e_l, _ = normalize(grad_psi)
     e_t, bad_t = _transverse(grad_phi, e_l, adj)
@@ -322,23 +324,27 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     )
 
 
-def _without_islands(tet_ventricle: np.ndarray, tets: np.ndarray, n: int) -> np.ndarray:
+def _without_islands(tet_ventricle: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """Give small disconnected pieces of one ventricle's tets to the other ventricle.
 
     Classifying tets by the sign of Φ can leave islands of a few tets (near the
     interventricular grooves) cut off from their ventricle; the per-ventricle
-    Laplace problems would be singular there. Only the largest connected piece of
-    each ventricle is kept.
+    Laplace problems would be singular there. Only the largest face-connected
+    piece of each ventricle is kept. ``pairs`` are the tets sharing each interior face.
     """
     out = tet_ventricle.copy()
+    m = len(out)
     for v in (LV, RV):
-        idx = np.flatnonzero(out == v)
-        if len(idx) == 0:
+        same = (out[pairs[:, 0]] == v) & (out[pairs[:, 1]] == v)
+        e = pairs[same]
+        g = sp.coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(m, m))
+        _, label = connected_components(g, directed=False)
+        mine = out == v
+        if not mine.any():
             continue
-        ncomp, label = tet_components(tets[idx], n)
-        if ncomp > 1:
-            keep = np.argmax(np.bincount(label))
-            out[idx[label != keep]] = 1 - v
+        counts = np.bincount(label[mine])
+        keep = np.argmax(counts)
+        out[mine & (label != keep)] = 1 - v
     return out
 
 
@@ -351,7 +357,7 @@ def _same_ventricle_adjacency(tets: np.ndarray, node_v: np.ndarray, n: int) -> s
     return a
 
 
-def _transverse(grad_phi: np.ndarray, e_l: np.ndarray, adj: sp.csr_matrix, rel_eps: float = 1e-3):
+def _transverse(grad_phi: np.ndarray, e_l: np.ndarray, adj, rel_eps: float = 1e-3):
     """e_t = ∇Φ without its e_l part; nodes where that is (nearly) zero are filled from neighbours."""
     g = grad_phi - np.einsum("ij,ij->i", e_l, grad_phi)[:, None] * e_l
     gn = np.linalg.norm(g, axis=1)

@@ -9,18 +9,26 @@ cost is a few matvecs, never a Python loop over nodes.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import scipy.sparse as sp
 
 from ..errors import OtrbmError
 
 
-def fill_from_neighbours(values: np.ndarray, valid: np.ndarray, adjacency: sp.csr_matrix, max_sweeps: int = 10_000) -> np.ndarray:
+Adjacency = sp.csr_matrix | Callable[[], sp.csr_matrix]
+
+
+def fill_from_neighbours(values: np.ndarray, valid: np.ndarray, adjacency: Adjacency, max_sweeps: int = 10_000) -> np.ndarray:
     """Replace rows where ``valid`` is False by the mean of valid neighbours (iterated outwards).
 
-    ``values`` is (N,) or (N, k); ``adjacency`` the symmetric node graph. Raises when
-    some connected part has no valid node at all.
+    ``values`` is (N,) or (N, k); ``adjacency`` the symmetric node graph, or a function
+    building it (called only when something needs repair). Raises when some
+    connected part has no valid node at all.
     """
+    if callable(adjacency):
+        adjacency = adjacency()
     vals = np.array(values, dtype=np.float64, copy=True)
     two_d = vals.ndim == 2
     if not two_d:
@@ -44,7 +52,7 @@ def fill_from_neighbours(values: np.ndarray, valid: np.ndarray, adjacency: sp.cs
     return vals if two_d else vals[:, 0]
 
 
-def repair_directions(vectors: np.ndarray, adjacency: sp.csr_matrix, rel_eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def repair_directions(vectors: np.ndarray, adjacency: Adjacency, rel_eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Fill near-zero vectors (norm < rel_eps × median norm) from neighbours.
 
     Returns ``(repaired vectors, mask of nodes that were repaired)``.
