@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mesh.checks import check_mesh
+from ..mesh.tags import FIBER_TAGS
 from ..rules import compute_fibers, load_params
 from .common import add_mesh_input, load_mesh
 from .main import add_common
@@ -63,6 +65,12 @@ def run(args, reporter) -> int:
     params = load_params(args.params)
     with reporter.step(f"reading {args.mesh}"):
         mesh = load_mesh(args.mesh, args.labels, args.surface)
+    with reporter.step("checking the mesh"):
+        mesh, report = check_mesh(mesh, FIBER_TAGS)
+    for issue in report.issues:
+        if issue.severity != "error":
+            reporter.warn(issue.message)
+    report.raise_if_unusable()
     with reporter.step("OT-RBM fibres"):
         result = compute_fibers(mesh, params)
     out = result.to_mesh(mesh, cell_data=args.cell_data or args.format == "carp")
