@@ -11,6 +11,8 @@ import numpy as np
 from ..mesh.checks import check_mesh
 from ..mesh.tags import FIBER_TAGS
 from ..rules import compute_fibers, load_params
+from ..rules.bayer import compute_bayer_fibers, load_bayer_params, tag_list
+from ..rules.streeter import compute_streeter_fibers, load_streeter_params
 from .common import add_mesh_input, load_mesh
 from .main import add_common
 
@@ -18,26 +20,49 @@ from .main import add_common
 def register(sub) -> None:
     p = sub.add_parser(
         "fibers",
-        help="rule-based fibres (OT-RBM of Doste et al. 2019) on a labelled mesh",
+        help="rule-based fibres (OT-RBM of Doste et al. 2019, or the BY-/ST-RBM baselines) on a labelled mesh",
         description="Solve the OT-RBM Laplace problems (Phi, Psi_basal, Psi_OT, w per ventricle, sigma), build the "
         "local basis and apply the paper's alpha/beta rules with septal continuity. Writes point data fiber, "
         "sheet, normal, phi, depth, w, sigma, psi_basal, psi_ot, ventricle (0 LV, 1 RV), region (0 LV, 1 RV, "
-        "2 LVOT, 3 RVOT, 4 septum), alpha, beta, helix (degrees) and the basis e_l, e_t, e_c.",
+        "2 LVOT, 3 RVOT, 4 septum), alpha, beta, helix (degrees) and the basis e_l, e_t, e_c. "
+        "--method bayer (Bayer et al. 2012, bislerp of quaternions) or streeter (helix linear in depth) runs a "
+        "baseline instead: fields phi_epi, phi_lv, phi_rv, psi (base on mv+tv by default), septal_depth, plus "
+        "fiber, sheet, normal, depth, ventricle, region (0 LV, 1 RV), alpha, beta, helix, e_l, e_t, e_c.",
         epilog="examples:\n  otrbm fibers heart.vtu -o fibers.vtu\n"
         "  otrbm fibers heart.vtu -o fibers.vtu --params params.toml --cell-data\n"
         "  otrbm fibers heart.vtu -o out/heart.vtu --format carp   # also heart.pts/.elem/.lon\n"
-        "  otrbm fibers builtin:heart -o fibers.vtu --summary summary.json",
+        "  otrbm fibers builtin:heart -o fibers.vtu --summary summary.json\n"
+        "  otrbm params --dump --method bayer > bayer.toml\n"
+        "  otrbm fibers heart.vtu -o bayer.vtu --method bayer --params bayer.toml",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_mesh_input(p)
     p.add_argument("-o", "--output", required=True, help="output mesh (.vtu, .vtk, .msh)")
-    p.add_argument("--params", metavar="TOML", help="parameter file (write the defaults with `otrbm params --dump`)")
+    p.add_argument("--method", choices=list(METHODS), default="otrbm",
+                   help="otrbm (default: Doste et al. 2019), bayer (BY-RBM, Bayer et al. 2012) or streeter (ST-RBM)")
+    p.add_argument("--params", metavar="TOML",
+                   help="parameter file of the method (write the defaults with `otrbm params --dump --method M`)")
     p.add_argument("--cell-data", action="store_true", help="also write per-tet fiber/sheet/normal")
     p.add_argument("--format", choices=["vtu", "carp"], default="vtu",
                    help="'carp' also writes openCARP .pts/.elem/.lon beside the output")
     p.add_argument("--summary", metavar="JSON", help="write timings, solver iterations and field statistics")
     add_common(p)
     p.set_defaults(func=run)
+
+
+#: method -> (progress label, parameter loader, compute function)
+METHODS = {
+    "otrbm": ("OT-RBM fibres", load_params, compute_fibers),
+    "bayer": ("BY-RBM fibres (Bayer 2012)", load_bayer_params, compute_bayer_fibers),
+    "streeter": ("ST-RBM fibres (Streeter-type)", load_streeter_params, compute_streeter_fibers),
+}
+
+
+def required_tags(method: str, params) -> tuple[str, ...]:
+    """Tags the method needs on the mesh."""
+    if method == "otrbm":
+        return FIBER_TAGS
+    return ("lv_endo", "rv_endo", "epi", *tag_list(params.fields.base), *tag_list(params.fields.apex))
 
 
 def summary(result, mesh) -> dict:
@@ -50,29 +75,31 @@ def summary(result, mesh) -> dict:
         if sel.any():
             regions[name] = {"nodes": int(sel.sum()), "helix_mean": float(result.helix[sel].mean()),
                              "helix_sd": float(result.helix[sel].std())}
-    jump = result.septal_jump
+    jump = getattr(result, "septal_jump", None)  # OT-RBM only
     return {
-        "nodes": mesh.n_points, "tets": mesh.n_tets, "timings_s": result.timings, "solves": result.solves,
+        "method": getattr(result, "method", "otrbm"), "nodes": mesh.n_points, "tets": mesh.n_tets,
+        "timings_s": result.timings, "solves": result.solves,
         "repaired": result.repaired, "regions": regions,
         "septal_jump_deg": {"p50": float(np.percentile(jump, 50)), "p95": float(np.percentile(jump, 95))}
-        if len(jump) else None,
+        if jump is not None and len(jump) else None,
     }
 
 
 def run(args, reporter) -> int:
     from ..io import write_mesh
 
-    params = load_params(args.params)
+    label, load, compute = METHODS[args.method]
+    params = load(args.params)
     with reporter.step(f"reading {args.mesh}"):
         mesh = load_mesh(args.mesh, args.labels, args.surface)
     with reporter.step("checking the mesh"):
-        mesh, report = check_mesh(mesh, FIBER_TAGS)
+        mesh, report = check_mesh(mesh, required_tags(args.method, params))
     for issue in report.issues:
         if issue.severity != "error":
             reporter.warn(issue.message)
     report.raise_if_unusable()
-    with reporter.step("OT-RBM fibres"):
-        result = compute_fibers(mesh, params)
+    with reporter.step(label):
+        result = compute(mesh, params)
     out = result.to_mesh(mesh, cell_data=args.cell_data or args.format == "carp")
     with reporter.step(f"writing {args.output}"):
         write_mesh(out, args.output)

@@ -1,0 +1,128 @@
+"""ST-RBM: a Streeter-type rule, the helix angle linear in transmural depth about the apex–base direction.
+
+After Streeter et al. (1969, Circ. Res. 24:339) as used by Doste et al. (2019)
+(their ST-RBM, citing Sebastián et al. 2009): no RV, septal or outflow-tract
+rules, one helix rule everywhere.
+
+Fields (shared with the BY-RBM, :func:`otrbm.rules.bayer.solve_baseline_fields`,
+one :class:`~otrbm.fields.laplace.LaplaceOperator`):
+
+* transmural t = φ_epi: ``epi`` 1, ``lv_endo`` and ``rv_endo`` 0 (a single field
+  for both ventricles); depth = t, e_t = ∇t made orthogonal to e_l — out of the
+  nearest cavity. (φ_lv and φ_rv come with it at no extra set-up cost, only to
+  label the ventricles: LV where φ_rv/(φ_lv + φ_rv) ≤ 0.5.)
+* longitudinal ψ_ab: apex 0 (``lv_apex``), base 1 (``mv+tv`` by default, as
+  for the BY-RBM; ``fields.base`` as there), e_l = ∇ψ/|∇ψ|.
+
+Basis as :func:`otrbm.rules.rotation.orthonormal_basis` (e_c = e_l × e_t), fibre
+at helix angle H(t) = H_endo (1 − t) + H_epi t (defaults +60° → −60°) in the
+physical convention of :mod:`otrbm.rules.rotation` (from e_c towards e_l, i.e.
+positive towards the base, transmural axis out of the cavity):
+``f = cos H e_c + sin H e_l`` (:func:`~otrbm.rules.rotation.rotate_basis` with
+α = −H, β = 0), sheet = e_t (transmural), normal = f × e_t.
+
+Known limitation (inherent to one transmural field for two cavities): inside the
+septum t rises from 0 on both septal surfaces to a ridge, so depth there stays
+well below 1 and e_t reverses across the ridge; the fibre turns there (by
+2 |90° − |H|| at the ridge) instead of reaching the epicardial angle.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..mesh.core import Mesh
+from .bayer import (COMMON_COMMENTS, BaselineResult, FieldParams, axis_basis, check_field_params,
+                    check_solver_params, dump_sections, read_toml, section_params_from_dict,
+                    solve_baseline_fields)
+from .params import SolverParams
+from .rotation import helix_angle, rotate_basis
+
+
+@dataclass(frozen=True)
+class StreeterAngles:
+    """Helix angle H (degrees, physical convention) at the endocardium (depth 0) and the epicardium (depth 1)."""
+
+    helix_endo: float = 60.0
+    helix_epi: float = -60.0
+
+
+@dataclass(frozen=True)
+class StreeterParams:
+    """All ST-RBM settings; defaults +60° → −60°, base on mv + tv, apex ``lv_apex``."""
+
+    streeter: StreeterAngles = field(default_factory=StreeterAngles)
+    fields: FieldParams = field(default_factory=FieldParams)
+    solver: SolverParams = field(default_factory=SolverParams)
+
+    def __post_init__(self) -> None:
+        for key in ("helix_endo", "helix_epi"):
+            v = getattr(self.streeter, key)
+            if not -90.0 <= v <= 90.0:
+                raise ParameterError(f"streeter.{key} = {v} is out of range. Fix: use degrees in [-90, 90]")
+        check_field_params(self.fields)
+        check_solver_params(self.solver)
+
+
+STREETER_COMMENTS: dict[str, str] = {
+    **COMMON_COMMENTS,
+    "streeter": "Helix angle linear in transmural depth (Streeter 1969), the same rule in both ventricles",
+    "streeter.helix_endo": "degrees at the endocardium (depth 0); positive = right-handed",
+    "streeter.helix_epi": "degrees at the epicardium (depth 1)",
+}
+
+
+def streeter_params_from_dict(data: dict[str, Any], base: StreeterParams | None = None) -> StreeterParams:
+    """:class:`StreeterParams` from a nested dict in the TOML layout of :func:`dump_streeter_toml`."""
+    return section_params_from_dict(data, base or StreeterParams(), "streeter")
+
+
+def load_streeter_params(path: str | Path | None) -> StreeterParams:
+    """Read an ST-RBM TOML parameter file (``None`` → defaults)."""
+    return StreeterParams() if path is None else streeter_params_from_dict(read_toml(path, "streeter"))
+
+
+def dump_streeter_toml(p: StreeterParams | None = None) -> str:
+    """The ST-RBM parameters as a commented TOML document."""
+    header = [
+        "otrbm ST-RBM parameters (Streeter-type rule, as the baseline of Doste et al. 2019).",
+        "Helix angle H in degrees: from the circumferential direction, positive towards the base, transmural",
+        "axis out of the cavity; linear in the transmural field (both endocardia 0, epicardium 1).",
+    ]
+    return dump_sections(p or StreeterParams(), header, STREETER_COMMENTS)
+
+
+def compute_streeter_fibers(mesh: Mesh, params: StreeterParams | None = None) -> BaselineResult:
+    """Run the ST-RBM on a labelled mesh (needs ``lv_endo``, ``rv_endo``, ``epi``, the base and apex tags).
+
+    Returns a :class:`~otrbm.rules.bayer.BaselineResult` with ``alpha`` = ``helix``
+    = the prescribed H, ``beta`` = 0, ``depth`` = φ_epi; deterministic, finite,
+    orthonormal.
+    """
+    p = params or StreeterParams()
+    t0 = time.perf_counter()
+    flds = solve_baseline_fields(mesh, p.fields, p.solver)
+    timings = dict(flds.timings)
+
+    t = time.perf_counter()
+    e_c, e_l, e_t, bad_t = axis_basis(flds.grad_psi, flds.grad_epi, flds.adjacency)
+    depth = flds.phi_epi
+    h = p.streeter.helix_endo * (1.0 - depth) + p.streeter.helix_epi * depth
+    fiber, sheet, normal = rotate_basis(e_l, e_t, e_c, -h, np.zeros_like(h))
+    helix = helix_angle(fiber, e_l, e_t)
+    timings["rules"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    return BaselineResult(
+        method="streeter", fiber=fiber, sheet=sheet, normal=normal, alpha=helix.copy(), beta=np.zeros_like(h),
+        depth=depth.copy(), helix=helix, e_l=e_l, e_t=e_t, e_c=e_c, ventricle=flds.ventricle,
+        region=flds.ventricle.copy(), tet_ventricle=flds.tet_ventricle,
+        fields={"phi_epi": flds.phi_epi, "phi_lv": flds.phi_lv, "phi_rv": flds.phi_rv, "psi": flds.psi,
+                "septal_depth": flds.septal_depth},
+        params=p, repaired={**flds.repaired, "e_t": bad_t}, solves=flds.solves, timings=timings,
+    )
