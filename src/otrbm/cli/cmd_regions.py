@@ -1,0 +1,94 @@
+"""``otrbm regions``: AHA 17 LV segments and 15 RV segments (1–32) on a labelled biventricle."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..errors import MeshFormatError
+from .common import add_mesh_input, load_mesh
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "regions",
+        help="segment the biventricle: AHA 17 LV segments + 15 RV segments (point array 'segment')",
+        description="Give every node a segment: 1-17 on the LV (AHA, Cerqueira 2002: basal/mid/apical thirds of "
+        "the apex-to-mitral axis, 6/6/4 sectors from the anterior RV insertion, apical cap 17) and 18-32 on the RV "
+        "(3 levels x anterior/lateral/inferior/septal, plus a 3-part RVOT 30-32). Uses the OT-RBM fields "
+        "(ventricle, w) from the mesh's point data when present (output of `otrbm fibers`), otherwise computes "
+        "them. Writes the mesh with point array 'segment' and a CSV table of segment names and node counts. "
+        "The construction is documented in otrbm.compare.regions.",
+        epilog="examples:\n  otrbm regions heart.vtu -o regions.vtu\n"
+        "  otrbm regions fibers.vtu -o regions.vtu --table segments.csv --summary regions.json\n"
+        "  otrbm regions builtin:heart -o regions.vtu",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_mesh_input(p)
+    p.add_argument("-o", "--output", required=True, help="output mesh (.vtu, .vtk, .msh) with point array 'segment'")
+    p.add_argument("--table", metavar="CSV", help="segment table (default: OUTPUT with suffix .segments.csv)")
+    p.add_argument("--summary", metavar="JSON", help="write axes, septal arcs, counts and warnings")
+    p.add_argument("--params", metavar="TOML", help="OT-RBM parameter file, used when the fields must be computed")
+    p.add_argument("--rvot-w", type=float, default=0.5, metavar="W", help="RVOT where w < W (default 0.5)")
+    p.add_argument("--mirrored", action="store_true",
+                   help="the mesh frame is a mirror image (left-handed): reverse the sector order")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def table_csv(rows: list[dict]) -> str:
+    """CSV text of :meth:`RegionResult.table` rows."""
+    lines = ["segment,name,ventricle,nodes"]
+    lines += [f"{r['segment']},{r['name']},{r['ventricle']},{r['nodes']}" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def region_summary(res, mesh) -> dict:
+    """Axes, arcs and counts of a :class:`RegionResult` as a JSON-ready dict."""
+    return {
+        "nodes": mesh.n_points,
+        "lv_axis": {"apex": res.lv_axis.origin.tolist(), "direction": res.lv_axis.direction.tolist(),
+                    "length_mm": res.lv_axis.length},
+        "rv_axis": {"origin": res.rv_axis.origin.tolist(), "length_mm": res.rv_axis.length},
+        "h_cav": res.h_cav, "septal_arcs_deg": res.arcs, "above_base_filled": res.above_base,
+        "reassigned": res.reassigned, "warnings": res.warnings, "segments": res.table(),
+    }
+
+
+def run(args, reporter) -> int:
+    from ..compare.regions import RegionParams, VentricleFields, assign_regions
+    from ..io import write_mesh
+    from ..io.atomic import atomic_paths
+
+    if Path(args.output).suffix.lower() not in (".vtu", ".vtk", ".msh"):
+        raise MeshFormatError(f"{args.output}: the regions output must be .vtu, .vtk or .msh")
+    with reporter.step(f"reading {args.mesh}"):
+        mesh = load_mesh(args.mesh, args.labels, args.surface)
+    params = RegionParams(rvot_w=args.rvot_w, mirrored=args.mirrored)
+    if "ventricle" in mesh.point_data and "w" in mesh.point_data:
+        fields = VentricleFields.from_point_data(mesh)
+    else:
+        from ..rules import compute_fibers, load_params
+
+        with reporter.step("OT-RBM fields"):
+            fields = VentricleFields.from_result(compute_fibers(mesh, load_params(args.params)))
+    with reporter.step("regions"):
+        res = assign_regions(mesh, fields, params)
+    for w in res.warnings:
+        reporter.warn(w)
+    out = mesh.copy()
+    out.point_data["segment"] = res.segment.astype("int32")
+    table = Path(args.table) if args.table else Path(args.output).with_suffix(".segments.csv")
+    targets = [Path(args.output), table] + ([Path(args.summary)] if args.summary else [])
+    with reporter.step(f"writing {args.output}"), atomic_paths(targets) as tmps:
+        write_mesh(out, tmps[0])
+        tmps[1].write_text(table_csv(res.table()), encoding="utf-8")
+        if args.summary:
+            tmps[2].write_text(json.dumps(region_summary(res, mesh), indent=2), encoding="utf-8")
+    if not args.quiet:
+        counts = [r["nodes"] for r in res.table()]
+        print(f"{args.output}: 32 segments on {mesh.n_points} nodes (LV {sum(counts[:17])}, RV {sum(counts[17:])}; "
+              f"smallest {min(counts)} nodes); table {table}")
+    return 0
