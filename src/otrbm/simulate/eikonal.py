@@ -1,0 +1,257 @@
+"""Anisotropic eikonal activation on tetrahedra: a vectorised fast iterative method (FIM).
+
+Equation: ``sqrt(∇T · V ∇T) = 1`` with the squared-speed tensor
+``V = v_t² I + (v_l² − v_t²) f fᵀ`` per tet (speeds in m/s = mm/ms, T in ms);
+a straight segment ``e`` (mm) is crossed in ``‖e‖ = sqrt(eᵀ V⁻¹ e)`` ms.
+Sources: the stimulated nodes, ``T = start``.
+
+Discretisation (Fu, Kirby & Whitaker 2013): T is P1 on each tet, and the local
+update of vertex ``v`` from the opposite face ``(a, b, c)`` is the exact
+minimum over points ``p`` of that triangle of ``T(p) + ‖x_v − p‖``
+(Hopf–Lax), with T linear on the triangle. The objective is convex, so the
+constrained minimum is the smallest feasible one of seven closed forms:
+the stationary point inside the triangle, on each of its three edges, and
+its three vertices (the last three alone would be edge-graph Dijkstra).
+All of them need only the six squared metric edge lengths of the tet,
+``ℓ²_ij = (x_i − x_j)ᵀ V⁻¹ (x_i − x_j)``, which are computed once.
+
+Iteration: Jacobi sweeps restricted to the tets around the nodes that
+changed in the previous sweep and lie within a band (≈ 1.5 edge travel times)
+of the earliest of them, so the sweeps follow the front roughly in time order;
+a vertex is recomputed only when one of its tet neighbours changed and it is
+later than the earliest of them. Values
+only decrease, so it stops (all changes below ``tol`` ms). Every step is a
+numpy array operation over the active tets; memory is O(tets) (12 floats per tet:
+ℓ² and ℓ, plus the node→tet incidence).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import SolverError
+from ..mesh.core import Mesh
+from ..mesh.topology import TET_EDGES
+from .conductivity import as_tet_fibers
+from .params import EPParams
+from .results import ActivationResult
+from .stimulus import Stimulus, resolve
+
+# edge index of the local vertex pair (i, j)
+_EDGE = np.full((4, 4), -1, dtype=np.int64)
+for _k, (_i, _j) in enumerate(TET_EDGES):
+    _EDGE[_i, _j] = _EDGE[_j, _i] = _k
+#: for each local vertex v: the opposite face (a, b, c)
+_OPPOSITE = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
+
+_CHUNK = 500_000
+#: default width of the propagation band, in median edge travel times (1–2 is fastest)
+BAND_EDGES = 1.5
+
+
+def metric_edge_lengths(points: np.ndarray, tets: np.ndarray, f: np.ndarray, v_l: float, v_t: float) -> np.ndarray:
+    """Squared travel times ``ℓ²`` (M, 6) in ms² of the six tet edges (order of ``TET_EDGES``).
+
+    ``ℓ² = |e|²/v_t² + (1/v_l² − 1/v_t²)(e·f)²`` for unit fibre ``f`` per tet.
+    """
+    out = np.empty((len(tets), 6))
+    a, b = 1.0 / v_t**2, 1.0 / v_l**2 - 1.0 / v_t**2
+    for s in range(0, len(tets), _CHUNK):
+        t = tets[s : s + _CHUNK]
+        ff = f[s : s + _CHUNK]
+        X = [points[t[:, k]] for k in range(4)]  # vertex coordinates (m, 3)
+        proj = [np.einsum("ij,ij->i", x, ff) for x in X]  # x·f
+        for k, (i, j) in enumerate(TET_EDGES):
+            e = X[j] - X[i]
+            ef = proj[j] - proj[i]
+            out[s : s + _CHUNK, k] = a * np.einsum("ij,ij->i", e, e) + b * ef * ef
+    return out
+
+
+def _edge_update(Tj, Tk, A, C, Lvk):
+    """Minimum over the segment from vertex j to k of ``T + distance`` to v (inf where not interior).
+
+    ``A = ℓ²_jk``, ``C = ℓ²_vj``, ``Lvk = ℓ²_vk``. With ``dT = T_k − T_j``,
+    ``B = e·w`` (polarisation), ``den = A − dT²`` and ``disc = AC − B²`` the stationary
+    point is ``s = (B − dT r)/A`` with ``r = sqrt(disc/den)``, which is also the
+    distance there, so the value is ``T_j + s dT + r``.
+    """
+    dT = Tk - Tj
+    B = 0.5 * (A + C - Lvk)
+    den = A - dT * dT
+    r = np.sqrt(np.maximum(A * C - B * B, 0.0) / den)  # nan where den < 0 (no interior minimum)
+    s = (B - dT * r) / A
+    return np.where((s > 0) & (s < 1), Tj + s * dT + r, np.inf)
+
+
+def _face_update(Ta, Tb, Tc, Lab, Lac, Lbc, Lva, Lvb, Lvc):
+    """Minimum over the interior of triangle (a, b, c) of ``T + distance`` to v (inf where not interior)."""
+    G11, G22 = Lac, Lbc
+    G12 = 0.5 * (Lac + Lbc - Lab)
+    det = G11 * G22 - G12 * G12
+    inv = 1.0 / np.where(det > 0, det, np.nan)
+    b1 = 0.5 * (Lac + Lvc - Lva)
+    b2 = 0.5 * (Lbc + Lvc - Lvb)
+    d1, d2 = Ta - Tc, Tb - Tc
+    # G⁻¹ = [[G22, −G12], [−G12, G11]] / det
+    bGb = (G22 * b1 * b1 - 2.0 * G12 * b1 * b2 + G11 * b2 * b2) * inv
+    dGd = (G22 * d1 * d1 - 2.0 * G12 * d1 * d2 + G11 * d2 * d2) * inv
+    r = np.maximum(Lvc - bGb, 0.0)
+    sq = np.sqrt(r / np.where(dGd < 1.0, 1.0 - dGd, np.nan))
+    y1, y2 = b1 - d1 * sq, b2 - d2 * sq
+    l1 = (G22 * y1 - G12 * y2) * inv
+    l2 = (G11 * y2 - G12 * y1) * inv
+    val = Tc + l1 * d1 + l2 * d2 + sq
+    ok = (l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)
+    return np.where(ok, val, np.inf)
+
+
+#: per local vertex v: the columns of ℓ² for the pairs (v,a), (v,b), (v,c), (a,b), (a,c), (b,c)
+_LCOLS = np.array([[_EDGE[v, a], _EDGE[v, b], _EDGE[v, c], _EDGE[a, b], _EDGE[a, c], _EDGE[b, c]]
+                   for v, (a, b, c) in enumerate(_OPPOSITE)])
+
+
+def local_update(Tabc: np.ndarray, L: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    """Tetrahedral update of a vertex v from its opposite face (a, b, c).
+
+    ``Tabc``: (m, 3) times of a, b, c (ms, inf if unknown); ``L``: (m, 6) squared
+    travel times ℓ² of the pairs (v,a), (v,b), (v,c), (a,b), (a,c), (b,c); ``R``:
+    optionally (m, 3) their square roots for the first three pairs (ms). Returns the
+    candidate time of v (m,) (inf where no finite neighbour).
+    """
+    Ta, Tb, Tc = Tabc[:, 0], Tabc[:, 1], Tabc[:, 2]
+    Lva, Lvb, Lvc, Lab, Lac, Lbc = (L[:, k] for k in range(6))
+    R = np.sqrt(L[:, :3]) if R is None else R
+    best = np.minimum(np.minimum(Ta + R[:, 0], Tb + R[:, 1]), Tc + R[:, 2])
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        best = np.minimum(best, _edge_update(Ta, Tb, Lab, Lva, Lvb))
+        best = np.minimum(best, _edge_update(Ta, Tc, Lac, Lva, Lvc))
+        best = np.minimum(best, _edge_update(Tb, Tc, Lbc, Lvb, Lvc))
+        best = np.minimum(best, _face_update(Ta, Tb, Tc, Lab, Lac, Lbc, Lva, Lvb, Lvc))
+    return best
+
+
+class Eikonal:
+    """Eikonal model on a mesh with fibres; :meth:`solve` computes activation times.
+
+    ``fibers``: nodal (N, 3) or per-tet (M, 3) unit directions (sign-free);
+    ``params.v_l`` / ``params.v_t``: speeds along / across the fibres (m/s).
+    """
+
+    def __init__(self, mesh: Mesh, fibers: np.ndarray, params: EPParams | None = None,
+                 per_tet: bool | None = None) -> None:
+        t0 = time.perf_counter()
+        self.mesh = mesh
+        self.params = p = params or EPParams()
+        f = as_tet_fibers(fibers, mesh.tets, mesh.n_points, per_tet)
+        self.L = metric_edge_lengths(mesh.points, mesh.tets, f, p.v_l, p.v_t)
+        self.R = np.sqrt(self.L)  # edge travel times, ms
+        del f
+        flat = mesh.tets.reshape(-1)
+        order = np.argsort(flat, kind="stable")
+        self._tet_of = (order // 4).astype(np.int64)
+        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=mesh.n_points))])
+        self._mark = np.zeros(len(mesh.tets), dtype=bool)
+        self.timings = {"setup": time.perf_counter() - t0}
+
+    def _tets_around(self, nodes: np.ndarray) -> np.ndarray:
+        """Sorted unique tets containing any of ``nodes``."""
+        starts = self._indptr[nodes]
+        lens = self._indptr[nodes + 1] - starts
+        total = int(lens.sum())
+        if total == 0:
+            return np.zeros(0, dtype=np.int64)
+        offsets = np.repeat(starts - np.cumsum(lens) + lens, lens) + np.arange(total)
+        self._mark[self._tet_of[offsets]] = True
+        act = np.flatnonzero(self._mark)
+        self._mark[act] = False
+        return act
+
+    def edge_time(self) -> float:
+        """Median travel time (ms) along a tet edge."""
+        step = max(1, self.R.size // 100_000)
+        return float(np.median(self.R.reshape(-1)[::step]))
+
+    def solve(self, stimuli: Stimulus | Sequence[Stimulus], band: float | None = None, tol: float = 1e-7,
+              max_sweeps: int | None = None) -> ActivationResult:
+        """Activation times (ms) from ``stimuli`` (their nodes start at their ``start`` time).
+
+        ``band`` (ms, default :data:`BAND_EDGES` median edge travel times): each sweep propagates only
+        the changed nodes within ``band`` of the earliest changed node, which keeps
+        the work close to that of an ordered (fast-marching) method; ``inf`` gives the
+        plain FIM. ``tol`` (ms): changes below it are not propagated.
+        """
+        t0 = time.perf_counter()
+        mesh = self.mesh
+        n = mesh.n_points
+        stims = resolve(stimuli, mesh, self.params)
+        band = BAND_EDGES * self.edge_time() if band is None else float(band)
+        T = np.full(n, np.inf)
+        for s in stims:
+            T[s.nodes] = np.minimum(T[s.nodes], s.start)
+        pending = np.isfinite(T)
+        changed = np.zeros(n, dtype=bool)
+        tets = mesh.tets
+        max_sweeps = max_sweeps if max_sweeps is not None else 20 * n + 100
+        sweeps = 0
+        updates = 0
+        while True:
+            idx = np.flatnonzero(pending)
+            if len(idx) == 0:
+                break
+            sweeps += 1
+            if sweeps > max_sweeps:
+                raise SolverError(f"the eikonal iteration did not settle within {max_sweeps} sweeps")
+            Ti = T[idx]
+            front = idx[Ti <= Ti.min() + band]
+            pending[front] = False
+            changed[front] = True
+            act = self._tets_around(front)
+            nt = tets[act]  # (m, 4)
+            T4 = T[nt]
+            ch4 = changed[nt]
+            # vertex v of a tet needs an update only if one of its three neighbours changed, and
+            # only if it is later than the earliest of them (every candidate exceeds that time)
+            n_changed_others = ch4.sum(axis=1, keepdims=True) - ch4
+            m01 = np.minimum(T4[:, 0], T4[:, 1])
+            m23 = np.minimum(T4[:, 2], T4[:, 3])
+            min_others = np.stack([np.minimum(T4[:, 1], m23), np.minimum(T4[:, 0], m23),
+                                   np.minimum(m01, T4[:, 3]), np.minimum(m01, T4[:, 2])], axis=1)
+            rows, vs = np.nonzero((n_changed_others > 0) & (T4 > min_others))
+            changed[front] = False
+            if len(rows) == 0:
+                continue
+            base = T4.shape[1] * rows[:, None]
+            Tabc = np.take(T4, base + _OPPOSITE[vs])
+            lidx = 6 * act[rows][:, None] + _LCOLS[vs]
+            cand = local_update(Tabc, np.take(self.L, lidx), np.take(self.R, lidx[:, :3]))
+            updates += len(rows)
+            T_new = T.copy()
+            np.minimum.at(T_new, nt[rows, vs], cand)
+            improved = T_new < T - tol
+            T[improved] = T_new[improved]
+            pending |= improved
+        activated = np.isfinite(T)
+        info = {
+            "v_l": self.params.v_l,
+            "v_t": self.params.v_t,
+            "band_ms": band,
+            "sweeps": sweeps,
+            "local_updates": updates,
+            "stimuli": [{"label": s.label, "nodes": len(s.nodes), "start_ms": s.start} for s in stims],
+            "seconds": {**self.timings, "solve": time.perf_counter() - t0},
+        }
+        return ActivationResult(T, activated, "eikonal", info)
+
+
+def solve_eikonal(
+    mesh: Mesh,
+    fibers: np.ndarray,
+    stimuli: Stimulus | Sequence[Stimulus],
+    params: EPParams | None = None,
+) -> ActivationResult:
+    """Set up and solve in one call (see :class:`Eikonal`)."""
+    return Eikonal(mesh, fibers, params).solve(stimuli)

@@ -1,0 +1,187 @@
+"""Electrophysiology parameters: one flat dataclass with the standard values, and its TOML file.
+
+Units: time ms, length mm, conductivity mm²/ms, speed m/s (= mm/ms). The
+transmembrane potential is the dimensionless Mitchell–Schaeffer variable
+``u`` in [0, 1]; its mV view is ``V = −80 + 100 u`` (see :mod:`otrbm.simulate.ionic`).
+
+A TOML file holds any subset of the fields as top-level keys::
+
+    tau_in = 0.3
+    D_l = 0.45        # D_t follows as D_l / 2.5 unless given
+    dt = 0.02
+    t_end = 150.0
+
+Unknown keys, wrong types and out-of-range values raise :class:`ParameterError`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from ..errors import ParameterError
+
+#: default conductivity ratio D_l / D_t (speed ratio sqrt(2.5) ≈ 1.58)
+ANISOTROPY_RATIO = 2.5
+
+SCHEMES = ("auto", "explicit", "implicit")
+SOLVERS = ("auto", "amg", "cg", "direct")
+
+
+@dataclass(frozen=True)
+class EPParams:
+    """Mitchell–Schaeffer monodomain and eikonal settings (standard values as defaults).
+
+    ``D_t`` / ``v_t`` left as ``None`` become ``D_l / ratio`` / ``v_l / sqrt(ratio)``.
+    """
+
+    # --- Mitchell–Schaeffer (2003)
+    tau_in: float = 0.3
+    """ms; inward (depolarising) current time constant"""
+    tau_out: float = 6.0
+    """ms; outward (repolarising) current time constant"""
+    tau_open: float = 120.0
+    """ms; gate recovery time constant (u < v_gate)"""
+    tau_close: float = 150.0
+    """ms; gate closing time constant (u ≥ v_gate)"""
+    v_gate: float = 0.13
+    """dimensionless gate threshold"""
+    # --- tissue
+    D_l: float = 0.3
+    """mm²/ms; conductivity along the fibres (0.3 gives ≈ 0.6 m/s in the continuum; calibrate to the mesh)"""
+    D_t: float | None = None
+    """mm²/ms; conductivity across the fibres (default D_l / ratio)"""
+    ratio: float = ANISOTROPY_RATIO
+    """D_l / D_t used when D_t is not given"""
+    # --- time stepping
+    dt: float = 0.02
+    """ms; time step (reaction and diffusion)"""
+    t_end: float = 150.0
+    """ms; simulated time"""
+    scheme: str = "auto"
+    """diffusion step: 'explicit' (forward Euler, dt must be below the stability limit), 'implicit'
+    (backward Euler, CG/AMG) or 'auto' (explicit when stable, else explicit sub-steps up to
+    max_substeps, else implicit)"""
+    max_substeps: int = 4
+    """most explicit diffusion sub-steps per dt that 'auto' uses before switching to implicit"""
+    solver: str = "auto"
+    """linear solver of the implicit step: 'auto', 'amg', 'cg' (Jacobi) or 'direct'"""
+    tol: float = 1e-6
+    """relative residual of the implicit step (on the increment)"""
+    threshold: float = 0.5
+    """u level whose upward crossing defines the activation time"""
+    # --- stimulus (defaults of every stimulus)
+    stim_amplitude: float = 1.0
+    """1/ms; J_stim added to du/dt at the stimulated nodes"""
+    stim_duration: float = 2.0
+    """ms"""
+    stim_start: float = 0.0
+    """ms"""
+    stim_radius: float = 1.5
+    """mm; radius of a point stimulus (nodes within it are stimulated; at least the nearest node)"""
+    # --- eikonal
+    v_l: float = 0.6
+    """m/s (= mm/ms); eikonal speed along the fibres"""
+    v_t: float | None = None
+    """m/s; eikonal speed across the fibres (default v_l / sqrt(ratio))"""
+
+    def __post_init__(self) -> None:
+        if self.D_t is None:
+            object.__setattr__(self, "D_t", self.D_l / self.ratio if self.ratio > 0 else float("nan"))
+        if self.v_t is None:
+            object.__setattr__(self, "v_t", self.v_l / math.sqrt(self.ratio) if self.ratio > 0 else float("nan"))
+        validate(self)
+
+    def with_(self, **changes: Any) -> EPParams:
+        """Copy with ``changes``; ``D_t``/``v_t`` are re-derived unless given (when D_l/v_l change)."""
+        if "D_l" in changes and "D_t" not in changes:
+            changes["D_t"] = None
+        if "v_l" in changes and "v_t" not in changes:
+            changes["v_t"] = None
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+_POSITIVE = ("tau_in", "tau_out", "tau_open", "tau_close", "D_l", "D_t", "ratio", "dt", "t_end", "tol",
+             "stim_duration", "v_l", "v_t")
+
+
+def validate(p: EPParams) -> None:
+    """Raise :class:`ParameterError` naming the first invalid value."""
+    for name in _POSITIVE:
+        v = getattr(p, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ParameterError(f"{name} = {v!r} must be a positive number")
+    for name in ("v_gate", "threshold"):
+        v = getattr(p, name)
+        if not 0.0 < v < 1.0:
+            raise ParameterError(f"{name} = {v!r} is out of range. Fix: use a value in (0, 1)")
+    if not (math.isfinite(p.stim_start) and p.stim_start >= 0):
+        raise ParameterError(f"stim_start = {p.stim_start!r} must be ≥ 0 ms")
+    if not (math.isfinite(p.stim_amplitude) and p.stim_amplitude > 0):
+        raise ParameterError(f"stim_amplitude = {p.stim_amplitude!r} must be a positive number (1/ms)")
+    if not (math.isfinite(p.stim_radius) and p.stim_radius >= 0):
+        raise ParameterError(f"stim_radius = {p.stim_radius!r} must be ≥ 0 mm")
+    if p.scheme not in SCHEMES:
+        raise ParameterError(f"scheme = {p.scheme!r} is not allowed. Fix: use one of {', '.join(SCHEMES)}")
+    if p.solver not in SOLVERS:
+        raise ParameterError(f"solver = {p.solver!r} is not allowed. Fix: use one of {', '.join(SOLVERS)}")
+    if not (isinstance(p.max_substeps, int) and p.max_substeps >= 1):
+        raise ParameterError(f"max_substeps = {p.max_substeps!r} must be an integer ≥ 1")
+    if p.dt > p.t_end:
+        raise ParameterError(f"dt = {p.dt} ms is longer than t_end = {p.t_end} ms")
+
+
+def _field_types() -> dict[str, tuple[type, ...]]:
+    out: dict[str, tuple[type, ...]] = {}
+    for f in fields(EPParams):
+        t = str(f.type)
+        out[f.name] = (str,) if "str" in t else (int,) if t == "int" else (int, float)
+    return out
+
+
+def params_from_dict(data: dict[str, Any], base: EPParams | None = None) -> EPParams:
+    """Parameters from a flat dict (TOML layout); unknown keys and wrong types raise :class:`ParameterError`."""
+    base = base or EPParams()
+    types = _field_types()
+    changes: dict[str, Any] = {}
+    for key, v in data.items():
+        if key not in types:
+            raise ParameterError(f"unknown EP parameter {key!r}. Fix: use one of {', '.join(types)}")
+        if isinstance(v, bool) or not isinstance(v, types[key]):
+            want = "a string" if types[key] == (str,) else "an integer" if types[key] == (int,) else "a number"
+            raise ParameterError(f"EP parameter {key} = {v!r} has the wrong type. Fix: give {want}")
+        changes[key] = float(v) if types[key] == (int, float) else v
+    return base.with_(**changes)
+
+
+def load_ep_params(path: str | Path | None) -> EPParams:
+    """Read a TOML parameter file (``None`` → the standard values)."""
+    if path is None:
+        return EPParams()
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError(f"EP parameter file {path} does not exist. Fix: check the path (see dump_ep_toml())")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"EP parameter file {path} is not valid TOML: {exc}") from None
+    return params_from_dict(data)
+
+
+def dump_ep_toml(p: EPParams | None = None) -> str:
+    """The parameters as a TOML document (one ``key = value`` line per field)."""
+    p = p or EPParams()
+    lines = ["# otrbm electrophysiology parameters (ms, mm, mm^2/ms, m/s)"]
+    for f in fields(p):
+        v = getattr(p, f.name)
+        lines.append(f'{f.name} = "{v}"' if isinstance(v, str) else f"{f.name} = {v!r}")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["ANISOTROPY_RATIO", "EPParams", "dump_ep_toml", "load_ep_params", "params_from_dict", "validate"]
