@@ -3,7 +3,9 @@
 For ``fits/patient1_model_frame_000.txt`` (from ``../shared/data/biv-me``) at 1.5,
 1.0 and 0.7 mm: nodes, tets, mean edge length, worst tet quality, myocardial and
 wall-enclosed volume and the seconds spent in reading + surface evaluation, in
-meshing (gmsh, 1 thread: reproducible) and in labelling the apices. Each size runs
+meshing (gmsh, 1 thread: reproducible) and in labelling the apices; then the
+semi-automatic labelling of the mesh with its tags stripped (seconds, fraction
+of boundary faces that get their original tag back, apices identical). Each size runs
 in its own process so that its peak memory (max RSS) is its own. Writes
 ``benchmarks/results/geometry.json`` and prints it.
 
@@ -27,14 +29,33 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "biv-me"
 PATIENT = DATA / "fits" / "patient1_model_frame_000.txt"
 
 
-def time_labelling(mesh) -> float | None:
-    """Seconds of the semi-automatic labelling (paper Sec. 2.2) on ``mesh``.
+def time_labelling(mesh) -> dict:
+    """The semi-automatic labelling (paper Sec. 2.2, ``otrbm.mesh.labelling``) on ``mesh`` with its tags stripped.
 
-    STUB, NOT DONE and not called: another engineer fills this once the labeller
-    exists (strip the tags, run it, return its seconds) and wires it into
-    ``run_case`` in place of ``"labelling": None``.
+    Returns ``{"seconds", "agreement", "apices_identical"}``: wall time of
+    :func:`otrbm.mesh.labelling.label_mesh`, the fraction of boundary faces that get
+    their original tag back, and whether both apices equal the original ones.
     """
-    raise NotImplementedError("labelling benchmark: to be written with the labeller")
+    import numpy as np
+
+    from otrbm.mesh.core import Mesh
+    from otrbm.mesh.labelling import label_mesh
+    from otrbm.mesh.topology import match_rows
+
+    bare = Mesh(points=mesh.points, tets=mesh.tets)
+    t0 = time.perf_counter()
+    out = label_mesh(bare)
+    seconds = time.perf_counter() - t0
+    idx = match_rows(mesh.faces, out.faces, mesh.n_points)
+    name_of = {v: k for k, v in mesh.tags.items()}
+    numbers = np.unique(mesh.face_tags)  # the original tag numbers -> the labeller's number of the same name
+    target = np.array([out.tags.get(name_of.get(int(v), ""), -1) for v in numbers])
+    expected = target[np.searchsorted(numbers, mesh.face_tags)]
+    return {
+        "seconds": seconds,
+        "agreement": float(np.mean(out.face_tags[idx] == expected)),
+        "apices_identical": all(np.array_equal(out.point_sets[k], mesh.point_sets[k]) for k in ("lv_apex", "rv_apex")),
+    }
 
 
 def run_case(size: float, threads: int) -> dict:
@@ -69,9 +90,8 @@ def run_case(size: float, threads: int) -> dict:
         "read_s": t1 - t0,
         "tetrahedralize_s": t2 - t1,
         "total_s": t2 - t0,
-        # TODO(labelling): NOT DONE. Seconds of the semi-automatic labelling; set to
-        # time_labelling(mesh) once that stub is implemented. null until then.
-        "labelling": None,
+        # relabelling the stripped mesh: seconds, fraction of faces with their original tag, apices
+        "labelling": time_labelling(mesh),
         "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 

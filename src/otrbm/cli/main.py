@@ -20,8 +20,15 @@ from .progress import Reporter
 COMMANDS = [
     "cmd_info",
     "cmd_check",
+    "cmd_generate",
+    "cmd_import_bivme",
+    "cmd_label",
+    "cmd_convert",
     "cmd_params",
     "cmd_fibers",
+    "cmd_regions",
+    "cmd_compare",
+    "cmd_simulate",
     "cmd_demo",
 ]
 
@@ -29,6 +36,13 @@ EPILOG = """\
 examples:
   otrbm info heart.vtu              counts, tags, edge lengths, volume
   otrbm check heart.vtu             validate a mesh; exit 1 when unusable
+  otrbm generate -o heart.vtu       built-in idealised biventricle with outflow tracts, labelled
+  otrbm convert heart.msh heart.vtu convert between .vtu/.vtk/.msh/openCARP, tags kept
+  otrbm import-bivme fit.txt -o heart.vtu  biv-me/UK Biobank shape -> labelled tet mesh
+  otrbm label bare.stl -o heart.vtu        label an unlabelled mesh/surface (endo/epi rays, valves, apices)
+  otrbm regions fibers.vtu -o regions.vtu  AHA 17 LV + 15 RV segments (point array 'segment')
+  otrbm compare a.vtu b.vtu -o diff/       angle between fibre fields, per region, bull's-eye
+  otrbm simulate fibers.vtu --stimulus x,y,z -o act.vtu  activation map (monodomain MS or --model eikonal)
 Run `otrbm COMMAND --help` for the options of each command.
 """
 

@@ -1,0 +1,62 @@
+"""``otrbm label``: tag the boundary of an unlabelled myocardial mesh or surface (paper Sec. 2.2)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .main import add_common
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "label",
+        help="label an unlabelled mesh or closed surface: endo/epi by ray casting, LV/RV, valves, apices",
+        description="Label the boundary of a myocardium that has no tags: endocardium vs epicardium by "
+        "casting a ray along each face's outward normal (it hits the wall: endocardium), cleaned by a "
+        "crease-aware graph cut; the two endocardial components are the cavities (the thicker-walled one is "
+        "the LV); the faces closing each cavity opening are the valve rims (larger orifice: mv/tv, smaller: "
+        "av/pv); apices by the package rule. Existing tags are ignored. A surface (.stl, .obj, .vtp, or a "
+        ".vtu/.vtk of triangles) is labelled and then tetrahedralised with gmsh; a valve-open surface (each "
+        "valve an open gap between the endocardial and epicardial edge) gets rim bands first. Ambiguity is an "
+        "error that says which landmarks to give. Nothing is written on failure. See otrbm.mesh.labelling "
+        "for the exact rules.",
+        epilog="examples:\n"
+        "  otrbm label heart_nolabels.vtu -o heart.vtu\n"
+        "  otrbm label myocardium.stl -o heart.vtu --size 1.5\n"
+        "  otrbm label heart.msh -o heart.vtu --landmarks landmarks.toml\n\n"
+        "landmarks.toml (all optional, mm):\n"
+        "  [landmarks]\n"
+        "  lv = [0, 0, -20]        # a point inside the LV cavity (rv likewise)\n"
+        "  mv = [0, 0, 0]          # a point on each valve rim: mv, av, tv, pv\n"
+        "  lv_apex = [0, 0, -60]   # the nearest LV epicardial node becomes the LV apex (rv_apex likewise)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("input", metavar="IN",
+                   help="tetrahedral mesh (.vtu, .vtk, .msh, openCARP .pts/.elem) or triangle surface "
+                   "(.stl, .obj, .vtp, .vtu/.vtk triangles)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="labelled tetrahedral mesh (.vtu, .vtk, .msh, openCARP base name); written only on success")
+    p.add_argument("--landmarks", metavar="TOML",
+                   help="points that override the rules: lv, rv, mv, av, tv, pv, lv_apex, rv_apex ([landmarks] table)")
+    p.add_argument("--size", type=float, metavar="H",
+                   help="surfaces only: target tetrahedron edge length in mm (default: median edge length of the surface)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="gmsh threads for surfaces (default 1: reproducible output)")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args, reporter) -> int:
+    from ..mesh.labelling import LabelReport, label_file
+
+    report = LabelReport()
+    with reporter.step(f"labelling {args.input}"):
+        mesh = label_file(args.input, args.output, landmarks=args.landmarks, size=args.size,
+                          threads=args.threads, report=report)
+    if not args.quiet:
+        for line in report.lines():
+            print(line)
+        apex = ", ".join(f"{k} node {int(mesh.point_sets[k][0])}" for k in ("lv_apex", "rv_apex"))
+        print(f"apices: {apex}")
+        print(f"wrote {args.output}: {mesh.n_points} nodes, {mesh.n_tets} tets, {mesh.n_faces} boundary faces")
+    return 0
