@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
+from ..fields.axes import tet_frames
 from ..mesh.core import Mesh
 from ..mesh.tags import CANONICAL_TAGS
 from .atomic import atomic_paths
@@ -202,21 +203,11 @@ def element_fibres(mesh: Mesh) -> dict[str, np.ndarray]:
     if "fiber" not in mesh.point_data:
         return {}
 
-    def average(name: str) -> np.ndarray:
-        v = np.asarray(mesh.point_data[name], np.float64).reshape(-1, 3)[mesh.tets]  # (M, 4, 3)
-        sign = np.where(np.einsum("mkj,mj->mk", v, v[:, 0]) < 0, -1.0, 1.0)
-        return (v * sign[..., None]).mean(axis=1)
-
-    def normalised(a: np.ndarray) -> np.ndarray:
-        n = np.linalg.norm(a, axis=1, keepdims=True)
-        return np.divide(a, n, out=np.zeros_like(a), where=n > 0)
-
-    f = normalised(average("fiber"))
-    out = {"fiber": f}
-    if "sheet" in mesh.point_data:
-        s = average("sheet")
-        out["sheet"] = normalised(s - np.einsum("ij,ij->i", s, f)[:, None] * f)
-    return out
+    sheet = mesh.point_data.get("sheet")
+    if sheet is None:
+        return {"fiber": tet_frames(mesh.point_data["fiber"], None, mesh.tets)}
+    f, s, _ = tet_frames(mesh.point_data["fiber"], sheet, mesh.tets)
+    return {"fiber": f, "sheet": s}
 
 
 def write_carp(mesh: Mesh, path: PathLike, units: str | None = None) -> None:

@@ -126,6 +126,7 @@ from ..mesh.core import Mesh
 from ..mesh.topology import TET_EDGES
 from .params import SolverParams
 from .quaternion import as_matrix, bislerp, from_matrix
+from .ot_rbm import FiberResult
 from .repair import fill_from_neighbours, repair_directions
 from .rotation import helix_angle, normalize
 
@@ -412,29 +413,8 @@ class BaselineResult:
         """Every nodal output by name (the common ones, then ``fields``)."""
         return {**{name: getattr(self, name) for name in self.POINT_FIELDS}, **self.fields}
 
-    def cell_fibers(self, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per-tet (fiber, sheet, normal): sign-aligned means of the nodal axes, re-orthonormalised."""
-        f = _axis_mean(self.fiber, tets)
-        s = _axis_mean(self.sheet, tets)
-        s, _ = normalize(s - np.einsum("ij,ij->i", s, f)[:, None] * f)
-        return f, s, np.cross(f, s)
-
-    def to_mesh(self, mesh: Mesh, cell_data: bool = False) -> Mesh:
-        """Copy of ``mesh`` with the result as point data (and per-tet fibres if asked)."""
-        out = mesh.copy()
-        out.point_data.update(self.point_data())
-        if cell_data:
-            f, s, n = self.cell_fibers(mesh.tets)
-            out.cell_data.update(fiber=f, sheet=s, normal=n, ventricle=self.tet_ventricle.astype(np.int8))
-        return out
-
-
-def _axis_mean(vectors: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    v = vectors[tets]  # (M, 4, 3)
-    sign = np.sign(np.einsum("mik,mk->mi", v, v[:, 0]))
-    sign[sign == 0] = 1.0
-    out, _ = normalize((v * sign[..., None]).sum(axis=1))
-    return out
+    cell_fibers = FiberResult.cell_fibers
+    to_mesh = FiberResult.to_mesh
 
 
 # ----------------------------------------------------------------------------- Laplace fields (shared)

@@ -35,6 +35,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import LabelError
+from ..fields.axes import tet_frames
 from ..fields.gradients import GradientOperator
 from ..fields.laplace import LaplaceOperator, LaplaceSolution
 from ..mesh.core import Mesh
@@ -97,30 +98,22 @@ class FiberResult:
     POINT_FIELDS = ("fiber", "sheet", "normal", "phi", "depth", "w", "sigma", "psi_basal", "psi_ot",
                     "ventricle", "region", "alpha", "beta", "helix", "e_l", "e_t", "e_c")
 
+    def point_data(self) -> dict[str, np.ndarray]:
+        """Every nodal output by name."""
+        return {name: getattr(self, name) for name in self.POINT_FIELDS}
+
     def cell_fibers(self, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per-tet (fiber, sheet, normal): sign-aligned means of the nodal axes, re-orthonormalised."""
-        f = _axis_mean(self.fiber, tets)
-        s = _axis_mean(self.sheet, tets)
-        s, _ = normalize(s - np.einsum("ij,ij->i", s, f)[:, None] * f)
-        return f, s, np.cross(f, s)
+        return tet_frames(self.fiber, self.sheet, tets)
 
     def to_mesh(self, mesh: Mesh, cell_data: bool = False) -> Mesh:
-        """Copy of ``mesh`` with the result as point data (and per-tet fibres if asked)."""
+        """Copy of ``mesh`` with :meth:`point_data` attached (and per-tet fibres if asked)."""
         out = mesh.copy()
-        for name in self.POINT_FIELDS:
-            out.point_data[name] = getattr(self, name)
+        out.point_data.update(self.point_data())
         if cell_data:
             f, s, n = self.cell_fibers(mesh.tets)
             out.cell_data.update(fiber=f, sheet=s, normal=n, ventricle=self.tet_ventricle.astype(np.int8))
         return out
-
-
-def _axis_mean(vectors: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    v = vectors[tets]  # (M, 4, 3)
-    sign = np.sign(np.einsum("mik,mk->mi", v, v[:, 0]))
-    sign[sign == 0] = 1.0
-    out, _ = normalize((v * sign[..., None]).sum(axis=1))
-    return out
 
 
 def _nearest_axis(a1: float, a0: float, b0: float) -> tuple[float, float]:
@@ -275,7 +268,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     # ---- 4. basis with repair of degenerate directions
     t = time.perf_counter()
     grad_phi = grads.nodal(phi)
-    adj = functools.cache(lambda: _same_ventricle_adjacency(tets, node_v, n))  # built only if a repair is needed
+    adj = functools.cache(lambda: _same_ventricle_adjacency(op_all.K, node_v))  # built only if a repair is needed
     grad_psi, bad_l = repair_directions(grad_psi, adj)
     e_l, _ = normalize(grad_psi)
     e_t, bad_t = _transverse(grad_phi, e_l, adj)
@@ -348,12 +341,11 @@ def _without_islands(tet_ventricle: np.ndarray, pairs: np.ndarray) -> np.ndarray
     return out
 
 
-def _same_ventricle_adjacency(tets: np.ndarray, node_v: np.ndarray, n: int) -> sp.csr_matrix:
-    e = tets[:, TET_EDGES].reshape(-1, 2)
-    e = e[node_v[e[:, 0]] == node_v[e[:, 1]]]
-    a = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    a = (a + a.T).tocsr()
-    a.data[:] = 1.0
+def _same_ventricle_adjacency(K: sp.csr_matrix, node_v: np.ndarray) -> sp.csr_matrix:
+    """Node graph (mesh edges = the off-diagonal pattern of the stiffness K) within each ventricle."""
+    rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+    keep = (rows != K.indices) & (node_v[rows] == node_v[K.indices])
+    a = sp.csr_matrix((np.ones(int(keep.sum())), (rows[keep], K.indices[keep])), shape=K.shape)
     return a
 
 
@@ -423,14 +415,22 @@ def _septum(alpha, beta, sigma, node_v, inodes, limits, pts):
     bases, exact even where e_l^LV and e_l^RV are not coplanar.
     """
     a_l, b_l, a_r, b_r = limits[:4]
-    _, j = cKDTree(pts[inodes]).query(pts)
-    a_sept = np.where(node_v == LV, a_l[j], a_r[j])
-    b_sept = np.where(node_v == LV, b_l[j], b_r[j])
+    # nodes with σ ≤ 1e-6 would change by < 1e-6 of the angle: skip them (far from the septum the
+    # nearest-interface query is also the slow one)
+    sel = np.flatnonzero(sigma > 1e-6)
+    _, j = cKDTree(pts[inodes]).query(pts[sel])
+    lv = node_v[sel] == LV
+    a_sept = np.where(lv, a_l[j], a_r[j])
+    b_sept = np.where(lv, b_l[j], b_r[j])
     # use the equivalent axis (α ± 180°, which flips β) nearest the node's own α
-    k = np.round((alpha - a_sept) / 180.0)
+    k = np.round((alpha[sel] - a_sept) / 180.0)
     a_sept = a_sept + 180.0 * k
     b_sept = np.where(k.astype(np.int64) % 2 == 1, -b_sept, b_sept)
-    return alpha * (1 - sigma) + a_sept * sigma, beta * (1 - sigma) + b_sept * sigma
+    s = sigma[sel]
+    alpha, beta = alpha.copy(), beta.copy()
+    alpha[sel] = alpha[sel] * (1 - s) + a_sept * s
+    beta[sel] = beta[sel] * (1 - s) + b_sept * s
+    return alpha, beta
 
 
 def septal_edge_jump(fiber: np.ndarray, node_v: np.ndarray, tets: np.ndarray, on_epi: np.ndarray) -> np.ndarray:

@@ -19,9 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ParameterError
-
-_CHUNK = 500_000
-
+from ..fields.axes import tet_axis_mean
 
 def _unit_rows(v: np.ndarray, what: str) -> np.ndarray:
     norm = np.linalg.norm(v, axis=1)
@@ -41,18 +39,7 @@ def tet_fibers(fiber: np.ndarray, tets: np.ndarray) -> np.ndarray:
     coincide pass ``per_tet`` data through :func:`as_tet_fibers` instead.
     Averaging is sign-aligned: vectors are flipped onto the first node's hemisphere.
     """
-    fiber = np.asarray(fiber, dtype=np.float64)
-    out = np.empty((len(tets), 3))
-    for s in range(0, len(tets), _CHUNK):
-        t = tets[s : s + _CHUNK]
-        v0 = fiber[t[:, 0]]
-        acc = v0.copy()
-        for k in range(1, 4):
-            vk = fiber[t[:, k]]
-            flip = np.einsum("ij,ij->i", vk, v0) < 0  # onto the first node's hemisphere
-            vk[flip] *= -1.0
-            acc += vk
-        out[s : s + _CHUNK] = acc
+    out = tet_axis_mean(fiber, tets)
     return _unit_rows(out, "per-tet (averaged)")
 
 

@@ -1,0 +1,40 @@
+"""Fields of axes (fibres: f and −f are the same direction) moved from nodes to tetrahedra."""
+
+from __future__ import annotations
+
+import numpy as np
+
+_CHUNK = 500_000  # tets per chunk: memory stays bounded on large meshes
+
+
+def tet_axis_mean(vectors: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Per-tet mean (M, 3) of nodal axes, sign-aligned onto each tet's first node; not normalised.
+
+    Each node's vector is flipped onto the hemisphere of the tet's first node
+    before summing, so opposite-signed copies of one axis add up instead of cancelling.
+    """
+    vectors = np.asarray(vectors, dtype=np.float64)
+    out = np.empty((len(tets), 3))
+    for s in range(0, len(tets), _CHUNK):
+        v = vectors[tets[s : s + _CHUNK]]  # (m, 4, 3)
+        sign = np.where(np.einsum("mkj,mj->mk", v, v[:, 0]) < 0, -1.0, 1.0)
+        out[s : s + _CHUNK] = (v * sign[..., None]).mean(axis=1)
+    return out
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(a, axis=1, keepdims=True)
+    return np.divide(a, n, out=np.zeros_like(a), where=n > 0)
+
+
+def tet_frames(fiber: np.ndarray, sheet: np.ndarray | None, tets: np.ndarray):
+    """Per-tet unit fibre, and (if ``sheet`` is given) the sheet made orthogonal to it and the normal.
+
+    Returns ``f`` alone, or ``(f, s, n)`` with n = f × s.
+    """
+    f = _unit(tet_axis_mean(fiber, tets))
+    if sheet is None:
+        return f
+    s = tet_axis_mean(sheet, tets)
+    s = _unit(s - np.einsum("ij,ij->i", s, f)[:, None] * f)
+    return f, s, np.cross(f, s)
