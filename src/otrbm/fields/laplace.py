@@ -31,25 +31,32 @@ def gradient_components(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarra
     """Basis-function gradients stored component-major, ``G[k, m, i] = ∂φ_i/∂x_k`` on tet m.
 
     Returns ``(G (3, M, 4) in 1/mm, volumes (M,) in mm³)``. Raises on zero-volume tets.
+    Computed in chunks so the temporaries stay small (and in cache) on large meshes.
     """
-    X, Y, Z = (points[:, k][tets] for k in range(3))  # (M, 4) each
-    ax, ay, az = X[:, 1] - X[:, 0], Y[:, 1] - Y[:, 0], Z[:, 1] - Z[:, 0]
-    bx, by, bz = X[:, 2] - X[:, 0], Y[:, 2] - Y[:, 0], Z[:, 2] - Z[:, 0]
-    cx, cy, cz = X[:, 3] - X[:, 0], Y[:, 3] - Y[:, 0], Z[:, 3] - Z[:, 0]
-    r1 = (by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx)  # b x c
-    r2 = (cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax)  # c x a
-    r3 = (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)  # a x b
-    det = ax * r1[0] + ay * r1[1] + az * r1[2]
-    if np.any(det == 0):
-        raise SolverError(f"{int(np.sum(det == 0))} tetrahedra have zero volume; run `otrbm check` and remesh")
-    inv = 1.0 / det
-    G = np.empty((3, len(tets), 4))
-    for k in range(3):
-        G[k, :, 1] = r1[k] * inv
-        G[k, :, 2] = r2[k] * inv
-        G[k, :, 3] = r3[k] * inv
-        G[k, :, 0] = -(G[k, :, 1] + G[k, :, 2] + G[k, :, 3])
-    return G, np.abs(det) / 6.0
+    m = len(tets)
+    G = np.empty((3, m, 4))
+    vol = np.empty(m)
+    for s in range(0, m, _CHUNK // 4):
+        e = slice(s, s + _CHUNK // 4)
+        X, Y, Z = (points[:, k][tets[e]] for k in range(3))  # (c, 4) each
+        ax, ay, az = X[:, 1] - X[:, 0], Y[:, 1] - Y[:, 0], Z[:, 1] - Z[:, 0]
+        bx, by, bz = X[:, 2] - X[:, 0], Y[:, 2] - Y[:, 0], Z[:, 2] - Z[:, 0]
+        cx, cy, cz = X[:, 3] - X[:, 0], Y[:, 3] - Y[:, 0], Z[:, 3] - Z[:, 0]
+        r1 = (by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx)  # b x c
+        r2 = (cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax)  # c x a
+        r3 = (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)  # a x b
+        det = ax * r1[0] + ay * r1[1] + az * r1[2]
+        if np.any(det == 0):
+            raise SolverError(f"{int(np.sum(det == 0))} tetrahedra have zero volume; run `otrbm check` and remesh")
+        inv = 1.0 / det
+        for k in range(3):
+            g = G[k, e]
+            g[:, 1] = r1[k] * inv
+            g[:, 2] = r2[k] * inv
+            g[:, 3] = r3[k] * inv
+            g[:, 0] = -(g[:, 1] + g[:, 2] + g[:, 3])
+        vol[e] = np.abs(det) / 6.0
+    return G, vol
 
 
 def barycentric_gradients(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

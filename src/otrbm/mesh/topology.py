@@ -60,7 +60,7 @@ def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[
     n = int(tets.max()) + 1 if n_points is None else n_points
     faces = all_tet_faces(tets).reshape(-1, 3)
     keys = row_keys(faces, n)
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)  # equal keys end up adjacent; deterministic for a given input
     ks = keys[order]
     same = np.flatnonzero(ks[1:] == ks[:-1])
     a, b = order[same], order[same + 1]

@@ -31,8 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ..errors import LabelError
 from ..fields.axes import tet_frames
@@ -296,7 +295,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     limits = _interface_limits(interface_nodes, side_grad, side_w, grad_phi, phi, rules, p)
     septal_jump = axis_angle_deg(limits[4], limits[5])
     if p.septum.mode != "none":
-        alpha, beta = _septum(alpha, beta, sigma, node_v, interface_nodes, limits, pts)
+        alpha, beta = _septum(alpha, beta, sigma, node_v, interface_nodes, limits, edge_graph(op_all.K, pts))
     fiber, sheet, normal = rotate_basis(e_l, e_t, e_c, alpha, beta)
     outward = np.where((node_v == LV)[:, None], e_t, -e_t)
     helix = helix_angle(fiber, e_l, outward)
@@ -339,6 +338,23 @@ def _without_islands(tet_ventricle: np.ndarray, pairs: np.ndarray) -> np.ndarray
         keep = np.argmax(counts)
         out[mine & (label != keep)] = 1 - v
     return out
+
+
+def edge_graph(K: sp.csr_matrix, points: np.ndarray) -> sp.csr_matrix:
+    """Mesh edges (the off-diagonal pattern of a stiffness matrix) weighted by their length (mm)."""
+    rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+    off = rows != K.indices
+    r, c = rows[off], K.indices[off]
+    return sp.csr_matrix((np.linalg.norm(points[r] - points[c], axis=1), (r, c)), shape=K.shape)
+
+
+def nearest_source(graph: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
+    """For every node, the index (into ``sources``) of the source nearest along the graph's edges."""
+    _, _, src = dijkstra(graph, directed=False, indices=sources, min_only=True, return_predecessors=True)
+    where = np.full(graph.shape[0], -1, dtype=np.int64)
+    where[sources] = np.arange(len(sources))
+    out = where[np.maximum(src, 0)]
+    return np.where(src >= 0, out, 0)
 
 
 def _same_ventricle_adjacency(K: sp.csr_matrix, node_v: np.ndarray) -> sp.csr_matrix:
@@ -407,18 +423,19 @@ def _interface_limits(inodes, side_grad, side_w, grad_phi, phi, rules, p: FiberP
     return a_l, b_l, a_r, b_r, f_l, f_r
 
 
-def _septum(alpha, beta, sigma, node_v, inodes, limits, pts):
+def _septum(alpha, beta, sigma, node_v, inodes, limits, graph):
     """Septal blend (paper Eq. 5): every node takes α_septal, β_septal from its nearest interface node.
+
+    "Nearest" is measured along mesh edges (through the myocardium, never across a
+    cavity), on ``graph``: the edge-length weighted node graph.
 
     LV nodes use the LV rule's interface values, RV nodes the RV angles that continue
     the LV fibre (:func:`_interface_limits`): the "correction angle" between the two
     bases, exact even where e_l^LV and e_l^RV are not coplanar.
     """
     a_l, b_l, a_r, b_r = limits[:4]
-    # nodes with σ ≤ 1e-6 would change by < 1e-6 of the angle: skip them (far from the septum the
-    # nearest-interface query is also the slow one)
-    sel = np.flatnonzero(sigma > 1e-6)
-    _, j = cKDTree(pts[inodes]).query(pts[sel])
+    sel = np.flatnonzero(sigma > 0)
+    j = nearest_source(graph, inodes)[sel]  # index into inodes
     lv = node_v[sel] == LV
     a_sept = np.where(lv, a_l[j], a_r[j])
     b_sept = np.where(lv, b_l[j], b_r[j])
