@@ -20,21 +20,37 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
+CACHE = Path(__file__).resolve().parent / ".cache"
+
+
+def _mesh_file(n_nodes: int) -> Path:
+    """Generate the shell once (in its own process) and cache its arrays, so that the timed
+    process's peak memory is the solver's, not the mesh generator's."""
+    path = CACHE / f"shell_{n_nodes}.npz"
+    if not path.exists():
+        from otrbm.mesh.shapes import shell_for_size
+
+        CACHE.mkdir(exist_ok=True)
+        m = shell_for_size(n_nodes)
+        np.savez(path, points=m.points, tets=m.tets, endo=m.nodes("lv_endo"), epi=m.nodes("epi"))
+    return path
 
 
 def run_case(n_nodes: int, method: str) -> dict:
     import scipy.sparse.linalg as spla
 
     from otrbm.fields.laplace import LaplaceOperator
-    from otrbm.mesh.shapes import shell_for_size
 
-    mesh = shell_for_size(n_nodes)
+    data = np.load(_mesh_file(n_nodes))
+    mesh = SimpleNamespace(points=data["points"], tets=data["tets"], n_points=len(data["points"]),
+                           n_tets=len(data["tets"]))
     rss_mesh = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    dirichlet = [(mesh.nodes("lv_endo"), 0.0), (mesh.nodes("epi"), 1.0)]
+    dirichlet = [(data["endo"], 0.0), (data["epi"], 1.0)]
     out = {"nodes": mesh.n_points, "tets": mesh.n_tets, "method": method}
     t0 = time.perf_counter()
     if method == "amg":
@@ -75,7 +91,7 @@ def run_case(n_nodes: int, method: str) -> dict:
         u[fixed], u[free] = vals, x
     out["u_range"] = [float(u.min()), float(u.max())]
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    out["mesh_generation_rss_mb"] = rss_mesh
+    out["rss_after_loading_mesh_mb"] = rss_mesh
     return out
 
 
@@ -90,6 +106,8 @@ def main() -> None:
         return
     cases = []
     for n in (int(s) for s in args.sizes.split(",")):
+        subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+                        f"import laplace; laplace._mesh_file({n})"], check=True)
         for method in ("amg", "spsolve"):
             if method == "spsolve" and n > args.spsolve_max:
                 cases.append({"target_nodes": n, "method": "spsolve", "skipped": f"above --spsolve-max {args.spsolve_max}"})

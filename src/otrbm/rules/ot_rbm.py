@@ -4,19 +4,22 @@ Pipeline (paper Sec. 2.3; equations and conventions in the method notes §2–3)
 
 1. Φ on the whole mesh (``lv_endo`` = −2, ``rv_endo`` = +1, ``epi`` = 0). A tet is
    LV when the mean of Φ over its nodes is negative, RV otherwise; a node takes the
-   sign of Φ, and a node with Φ = 0 (epicardium) the sign of its tets' mean Φ. The
-   **septal interface** is the set of faces between an LV tet and an RV tet with no
+   sign of Φ, and a node with Φ = 0 (epicardium) the sign of its tets' mean Φ; only
+   the largest face-connected piece of each ventricle's tets is kept (islands of a few
+   tets near the grooves go to the other ventricle). The **septal interface** is the set of faces between an LV tet and an RV tet with no
    node on ``epi``.
 2. On each ventricle's tets (zero flux across the interface): Ψ_basal (apex 0,
    inflow valve 1), Ψ_OT (apex 0, outflow valve 1), w (apex 1, inflow 1, outflow 0);
    ∇Ψ = w ∇Ψ_basal + (1 − w) ∇Ψ_OT (Eq. 1), or one field apex 0 / both valves 1
    (``longitudinal.mode = "single"``, the authors' public code).
 3. σ on the whole mesh: interface 1, both endocardia 0.
-4. Basis e_l, e_t, e_c (Eq. 2), α/β linear in d and w (Eqs. 3–4), septal blend
+4. Basis e_l, e_t, e_c (Eq. 2; zero or degenerate directions repaired from valid
+   neighbours), α/β linear in d and w (Eqs. 3–4; the outflow-tract angle taken as the
+   equivalent axis nearest the ventricle's, ``interpolation.outflow_axis``), septal blend
    α_final = α(1 − σ) + α_septal σ (Eq. 5) and rotation (:mod:`otrbm.rules.rotation`).
 
 Septal modes: ``continuity`` — α_septal on the LV side is the LV rule's value at the
-nearest interface node; on the RV side it is that same fibre expressed in the RV
+nearest interface node (along mesh edges); on the RV side it is that same fibre expressed in the RV
 basis (the LV angle corrected by the rotation between the LV and RV bases), so the
 two sides meet without a jump. β is blended the same way (the paper writes Eq. 5
 for α only; without β the tilt would jump). ``discontinuity`` adds a prescribed
