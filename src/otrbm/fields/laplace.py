@@ -267,6 +267,14 @@ def solve_laplace(
     return LaplaceOperator(points, tets, tet_mask, solver, tol).solve(dirichlet)
 
 
+def solve_logged(op: LaplaceOperator, dirichlet: Dirichlet, name: str, log: list[dict]) -> np.ndarray:
+    """``op.solve(dirichlet).values``, appending field name, iterations, residual, method and seconds to ``log``."""
+    sol = op.solve(dirichlet)
+    log.append({"field": name, "iterations": sol.iterations, "residual": sol.residual,
+                "method": sol.method, "seconds": sol.seconds})
+    return sol.values
+
+
 def dirichlet_from_tags(mesh, values: dict[str, float]) -> list[tuple[np.ndarray, float]]:
     """``[(nodes of tag, value), ...]`` for a ``{tag: value}`` dict, raising on missing tags."""
     mesh.require(*values)

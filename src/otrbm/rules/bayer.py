@@ -111,19 +111,19 @@ from __future__ import annotations
 
 import re
 import time
-import tomllib
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from ..config import read_toml, sections_from_dict, toml_value
 from ..errors import LabelError, ParameterError
 from ..fields.gradients import GradientOperator
-from ..fields.laplace import LaplaceOperator
+from ..fields.laplace import LaplaceOperator, solve_logged
 from ..mesh.core import Mesh
-from ..mesh.topology import TET_EDGES
+from ..mesh.topology import node_adjacency
 from .params import SolverParams
 from .quaternion import as_matrix, bislerp, from_matrix
 from .ot_rbm import FiberResult
@@ -241,59 +241,8 @@ def check_field_params(f: FieldParams) -> None:
 
 # ----------------------------------------------------------------------------- TOML (shared with streeter)
 def section_params_from_dict(data: dict[str, Any], base: Any, method: str) -> Any:
-    """Replace values of the dataclass-of-dataclasses ``base`` from a nested dict (TOML layout).
-
-    Unknown sections or keys and wrong types raise :class:`ParameterError` naming them;
-    ints are accepted for floats. ``method`` only goes into the hint of the messages.
-    """
-    hint = f"see `otrbm params --dump --method {method}`"
-    known = {f.name for f in fields(base)}
-    updates = {}
-    for section, values in data.items():
-        if section not in known:
-            raise ParameterError(
-                f"unknown parameter section [{section}] for --method {method}. Fix: use one of "
-                f"{', '.join(sorted(known))} ({hint})"
-            )
-        if not isinstance(values, dict):
-            raise ParameterError(f"[{section}] must be a table of values, got {values!r}")
-        current = getattr(base, section)
-        sub = {f.name for f in fields(current)}
-        converted = {}
-        for key, v in values.items():
-            if key not in sub:
-                raise ParameterError(f"unknown parameter {section}.{key}. Fix: use one of {', '.join(sorted(sub))}")
-            expected = type(getattr(current, key))
-            if expected is float and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            if not isinstance(v, expected):
-                raise ParameterError(
-                    f"parameter {section}.{key} = {v!r} has the wrong type. Fix: give a {expected.__name__}"
-                )
-            converted[key] = v
-        updates[section] = replace(current, **converted)
-    return replace(base, **updates)
-
-
-def read_toml(path: str | Path, method: str) -> dict[str, Any]:
-    """Parsed TOML file; missing or invalid files raise :class:`ParameterError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError(
-            f"parameter file {path} does not exist. Fix: write one with `otrbm params --dump --method {method}`"
-        )
-    try:
-        return tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"parameter file {path} is not valid TOML: {exc}") from None
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f'"{v}"'
-    return repr(v) if isinstance(v, float) else str(v)
+    """:func:`otrbm.config.sections_from_dict` with the hint for ``--method``."""
+    return sections_from_dict(data, base, f"see `otrbm params --dump --method {method}`")
 
 
 def dump_sections(p: Any, header: list[str], comments: dict[str, str]) -> str:
@@ -311,7 +260,7 @@ def dump_sections(p: Any, header: list[str], comments: dict[str, str]) -> str:
         lines.append(f"[{f.name}]")
         for sf in fields(section):
             c = comments.get(f"{f.name}.{sf.name}", comments.get(sf.name, ""))
-            lines.append(f"{sf.name} = {_fmt(getattr(section, sf.name))}" + (f"  # {c}" if c else ""))
+            lines.append(f"{sf.name} = {toml_value(getattr(section, sf.name))}" + (f"  # {c}" if c else ""))
         lines.append("")
     return "\n".join(lines)
 
@@ -356,7 +305,7 @@ def bayer_params_from_dict(data: dict[str, Any], base: BayerParams | None = None
 
 def load_bayer_params(path: str | Path | None) -> BayerParams:
     """Read a BY-RBM TOML parameter file (``None`` → defaults)."""
-    return BayerParams() if path is None else bayer_params_from_dict(read_toml(path, "bayer"))
+    return BayerParams() if path is None else bayer_params_from_dict(read_toml(path, "`otrbm params --dump --method bayer`"))
 
 
 def dump_bayer_toml(p: BayerParams | None = None) -> str:
@@ -439,22 +388,6 @@ class BaselineFields:
     timings: dict[str, float]
 
 
-def _solve(op: LaplaceOperator, dirichlet, name: str, log: list[dict]) -> np.ndarray:
-    sol = op.solve(dirichlet)
-    log.append({"field": name, "iterations": sol.iterations, "residual": sol.residual,
-                "method": sol.method, "seconds": sol.seconds})
-    return sol.values
-
-
-def node_adjacency(tets: np.ndarray, n: int) -> sp.csr_matrix:
-    """Symmetric 0/1 node adjacency (N × N) of the mesh edges."""
-    e = tets[:, TET_EDGES].reshape(-1, 2)
-    a = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    a = (a + a.T).tocsr()
-    a.data[:] = 1.0
-    return a
-
-
 def solve_baseline_fields(mesh: Mesh, f: FieldParams, solver: SolverParams) -> BaselineFields:
     """φ_epi, φ_lv, φ_rv (transmural, one shared Dirichlet set) and ψ_ab with one operator; gradients; d."""
     timings: dict[str, float] = {}
@@ -474,10 +407,10 @@ def solve_baseline_fields(mesh: Mesh, f: FieldParams, solver: SolverParams) -> B
     op = LaplaceOperator(pts, tets, solver=solver.method, tol=solver.tol)
     lv, rv = mesh.nodes("lv_endo"), mesh.nodes("rv_endo")
     epi = np.setdiff1d(mesh.nodes("epi"), np.union1d(lv, rv))  # endocardial values win on shared nodes
-    phi_epi = _solve(op, [(epi, 1.0), (lv, 0.0), (rv, 0.0)], "phi_epi", log)
-    phi_lv = _solve(op, [(epi, 0.0), (lv, 1.0), (rv, 0.0)], "phi_lv", log)
-    phi_rv = _solve(op, [(epi, 0.0), (lv, 0.0), (rv, 1.0)], "phi_rv", log)
-    psi = _solve(op, [(b_nodes, 1.0), (a_nodes, 0.0)], "psi_ab", log)
+    phi_epi = solve_logged(op, [(epi, 1.0), (lv, 0.0), (rv, 0.0)], "phi_epi", log)
+    phi_lv = solve_logged(op, [(epi, 0.0), (lv, 1.0), (rv, 0.0)], "phi_lv", log)
+    phi_rv = solve_logged(op, [(epi, 0.0), (lv, 0.0), (rv, 1.0)], "phi_rv", log)
+    psi = solve_logged(op, [(b_nodes, 1.0), (a_nodes, 0.0)], "psi_ab", log)
     phi_epi, phi_lv, phi_rv, psi = (np.clip(u, 0.0, 1.0) for u in (phi_epi, phi_lv, phi_rv, psi))
     timings["laplace"] = time.perf_counter() - t
 

@@ -39,7 +39,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from ..errors import LabelError
 from ..fields.axes import tet_frames
 from ..fields.gradients import GradientOperator
-from ..fields.laplace import LaplaceOperator, LaplaceSolution
+from ..fields.laplace import LaplaceOperator, solve_logged
 from ..mesh.core import Mesh
 from ..mesh.tags import FIBER_TAGS
 from ..mesh.topology import TET_EDGES, interior_face_pairs
@@ -141,13 +141,6 @@ def _angles(rule: AngleSet, ot: AngleSet, w: np.ndarray, d: np.ndarray, nearest:
     return a_endo * (1 - d) + a_epi * d, b_endo * (1 - d) + b_epi * d
 
 
-def _solve(op: LaplaceOperator, dirichlet, name: str, log: list[dict]) -> np.ndarray:
-    sol: LaplaceSolution = op.solve(dirichlet)
-    log.append({"field": name, "iterations": sol.iterations, "residual": sol.residual,
-                "method": sol.method, "seconds": sol.seconds})
-    return sol.values
-
-
 def _check_labels(mesh: Mesh) -> None:
     mesh.require(*FIBER_TAGS)
     for apex, inflow, outflow in _VALVES.values():
@@ -182,7 +175,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
         dir_phi += [(mesh.nodes(v), tp.phi_rv_endo) for v in ("tv", "pv")]
     dir_phi += [(mesh.nodes("epi"), tp.phi_epi), (mesh.nodes("lv_endo"), tp.phi_lv_endo),
                 (mesh.nodes("rv_endo"), tp.phi_rv_endo)]
-    phi = _solve(op_all, dir_phi, "phi", log)
+    phi = solve_logged(op_all, dir_phi, "phi", log)
     timings["phi"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -241,17 +234,17 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
             sets[tag] = inside
         a, vin, vout = sets[apex_tag], sets[in_tag], sets[out_tag]
         name = _NAMES[v].lower()
-        wv = _solve(op, [(a, 1.0), (vin, 1.0), (vout, 0.0)], f"w_{name}", log)
+        wv = solve_logged(op, [(a, 1.0), (vin, 1.0), (vout, 0.0)], f"w_{name}", log)
         if p.longitudinal.mode == "paper":
-            pb = _solve(op, [(a, 0.0), (vin, 1.0)], f"psi_basal_{name}", log)
-            po = _solve(op, [(a, 0.0), (vout, 1.0)], f"psi_ot_{name}", log)
+            pb = solve_logged(op, [(a, 0.0), (vin, 1.0)], f"psi_basal_{name}", log)
+            po = solve_logged(op, [(a, 0.0), (vout, 1.0)], f"psi_ot_{name}", log)
             gb = grads.nodal(pb, mask)
             go = grads.nodal(po, mask)
             wn = np.clip(wv, 0.0, 1.0)[:, None]
             g = wn * gb + (1 - wn) * go
             pv = np.clip(wv, 0, 1) * pb + (1 - np.clip(wv, 0, 1)) * po
         else:
-            pv = _solve(op, [(a, 0.0), (vin, 1.0), (vout, 1.0)], f"psi_{name}", log)
+            pv = solve_logged(op, [(a, 0.0), (vin, 1.0), (vout, 1.0)], f"psi_{name}", log)
             pb = po = pv
             g = grads.nodal(pv, mask)
         own = node_v == v
@@ -262,7 +255,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
 
     # ---- 3. septal field
     t = time.perf_counter()
-    sigma = _solve(op_all, [(interface_nodes, 1.0), (mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)],
+    sigma = solve_logged(op_all, [(interface_nodes, 1.0), (mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)],
                    "sigma", log)
     sigma = np.clip(sigma, 0.0, 1.0)
     timings["sigma"] = time.perf_counter() - t

@@ -12,11 +12,11 @@ reads it back, rejecting unknown keys and out-of-range values.
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
+from ..config import read_toml, sections_from_dict, toml_value
 from ..errors import ParameterError
 
 
@@ -183,59 +183,14 @@ def validate_params(p: FiberParams) -> None:
 
 def params_from_dict(data: dict[str, Any], base: FiberParams | None = None) -> FiberParams:
     """Build parameters from a nested dict (TOML layout); unknown keys raise :class:`ParameterError`."""
-    base = base or FiberParams()
-    updates = {}
-    known = {f.name: f for f in fields(base)}
-    for section, values in data.items():
-        if section not in known:
-            raise ParameterError(
-                f"unknown parameter section [{section}]. Fix: use one of {', '.join(known)} "
-                "(see `otrbm params --dump`)"
-            )
-        current = getattr(base, section)
-        if not isinstance(values, dict):
-            raise ParameterError(f"[{section}] must be a table of values, got {values!r}")
-        sub_known = {f.name: f for f in fields(current)}
-        converted = {}
-        for key, v in values.items():
-            if key not in sub_known:
-                raise ParameterError(
-                    f"unknown parameter {section}.{key}. Fix: use one of {', '.join(sub_known)}"
-                )
-            expected = type(getattr(current, key))
-            if expected is float and isinstance(v, int) and not isinstance(v, bool):
-                v = float(v)
-            if not isinstance(v, expected):
-                raise ParameterError(
-                    f"parameter {section}.{key} = {v!r} has the wrong type. Fix: give a {expected.__name__}"
-                )
-            converted[key] = v
-        updates[section] = replace(current, **converted)
-    return replace(base, **updates)
+    return sections_from_dict(data, base or FiberParams(), "see `otrbm params --dump`")
 
 
 def load_params(path: str | Path | None) -> FiberParams:
     """Read a TOML parameter file (``None`` → the paper's defaults)."""
     if path is None:
         return FiberParams()
-    path = Path(path)
-    if not path.is_file():
-        raise ParameterError(f"parameter file {path} does not exist. Fix: write one with `otrbm params --dump`")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"parameter file {path} is not valid TOML: {exc}") from None
-    return params_from_dict(data)
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
+    return params_from_dict(read_toml(path, "`otrbm params --dump`"))
 
 
 def dump_toml(p: FiberParams | None = None) -> str:
@@ -256,7 +211,7 @@ def dump_toml(p: FiberParams | None = None) -> str:
         lines.append(f"[{f.name}]")
         for sf in fields(section):
             comment = _MODE_COMMENTS.get(f.name) if sf.name == "mode" else COMMENTS.get(sf.name, "")
-            value = _fmt(getattr(section, sf.name))
+            value = toml_value(getattr(section, sf.name))
             lines.append(f"{sf.name} = {value}" + (f"  # {comment}" if comment else ""))
         lines.append("")
     return "\n".join(lines)

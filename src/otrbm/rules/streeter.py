@@ -85,7 +85,7 @@ def streeter_params_from_dict(data: dict[str, Any], base: StreeterParams | None 
 
 def load_streeter_params(path: str | Path | None) -> StreeterParams:
     """Read an ST-RBM TOML parameter file (``None`` → defaults)."""
-    return StreeterParams() if path is None else streeter_params_from_dict(read_toml(path, "streeter"))
+    return StreeterParams() if path is None else streeter_params_from_dict(read_toml(path, "`otrbm params --dump --method streeter`"))
 
 
 def dump_streeter_toml(p: StreeterParams | None = None) -> str:
