@@ -151,6 +151,8 @@ class LaplaceOperator:
     tol : relative residual tolerance of iterative solves.
     conductivity : optional per-tet scalars (M,) or tensors (M, 3, 3) for all tets.
     gradients : optional ``gradient_components(points, tets)`` for all tets, to skip recomputing them.
+    matrix : optional stiffness of exactly these tets, already assembled (e.g. the whole-mesh
+        matrix minus the other subdomain's: stiffness is additive over tets).
     """
 
     def __init__(
@@ -162,6 +164,7 @@ class LaplaceOperator:
         tol: float = 1e-10,
         conductivity: np.ndarray | None = None,
         gradients: tuple[np.ndarray, np.ndarray] | None = None,
+        matrix: sp.csr_matrix | None = None,
     ) -> None:
         t0 = time.perf_counter()
         self.n = len(points)
@@ -170,9 +173,12 @@ class LaplaceOperator:
             raise LabelError("the subdomain has no tetrahedra. Fix: check the labels that define it")
         cond = conductivity if conductivity is None or tet_mask is None else np.asarray(conductivity)[tet_mask]
         self.domain_nodes = np.flatnonzero(np.bincount(sub.reshape(-1), minlength=self.n))
-        if gradients is not None and tet_mask is not None:
-            gradients = (gradients[0][:, tet_mask], gradients[1][tet_mask])
-        self.K = stiffness(points, sub, cond, gradients)
+        if matrix is not None:
+            self.K = sp.csr_matrix(matrix)
+        else:
+            if gradients is not None and tet_mask is not None:
+                gradients = (gradients[0][:, tet_mask], gradients[1][tet_mask])
+            self.K = stiffness(points, sub, cond, gradients)
         self.solver = solver
         self.tol = tol
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, sp.csr_matrix, Solve, str]] = {}

@@ -216,7 +216,11 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     for v in (LV, RV):
         t = time.perf_counter()
         mask = tet_ventricle == v
-        op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol, gradients=shared)
+        # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
+        rest = None if v == LV else (op_all.K - lv_matrix).tocsr()
+        op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol, gradients=shared, matrix=rest)
+        if v == LV:
+            lv_matrix = op.K
         dom = np.zeros(n, dtype=bool)
         dom[op.domain_nodes] = True
         apex_tag, in_tag, out_tag = _VALVES[v]
