@@ -6,7 +6,8 @@ Cases (meshes are built once and cached in ``benchmarks/.cache``; building is no
 * ``heart-1.0mm``: the built-in biventricle at 1.0 mm (about the paper's ~80 k nodes);
 * ``heart-1M``: the built-in biventricle at 0.8 mm, refined once uniformly (~1 M nodes).
 
-Each case runs in its own process so its peak memory (max RSS, MB) is its own. Writes
+Each case runs in its own process so its peak memory (max RSS, MB) is its own; ``first_call_s``
+includes one-off lazy imports, ``total_s`` is a second (warm) call below 300 k nodes. Writes
 ``benchmarks/results/fibers.json``. Targets (2 cores): ≤ 3 s at 80 k nodes, ≤ 90 s and ≤ 4 GB at 1 M.
 
     python benchmarks/fibers.py [--cases heart-1.0mm,patient-1.0mm]
@@ -70,10 +71,14 @@ def run_case(case: str) -> dict:
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t = time.perf_counter()
     r = compute_fibers(mesh)
+    first = time.perf_counter() - t  # includes one-off lazy imports (pyamg, csgraph)
+    if mesh.n_points < 300_000:  # a second, warm call: the steady-state cost
+        t = time.perf_counter()
+        r = compute_fibers(mesh)
     total = time.perf_counter() - t
     unit = float(np.abs(np.linalg.norm(r.fiber, axis=1) - 1).max())
     return {
-        "case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total,
+        "case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total, "first_call_s": first,
         "phases_s": {k: v for k, v in r.timings.items() if k != "total"},
         "solves": r.solves, "repaired": r.repaired,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
