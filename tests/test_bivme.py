@@ -29,7 +29,7 @@ from otrbm.mesh.tags import CANONICAL_TAGS
 from otrbm.mesh.tetmesh import orient_surface, self_intersections, surface_volume, tetrahedralize
 from otrbm.mesh.topology import boundary_faces, row_keys, tet_components
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from conftest import DATA  # noqa: E402  (../shared/data)
 BIVME = DATA / "biv-me"
 MODEL = BIVME / "model"
 TEMPLATE = "model/model.txt"

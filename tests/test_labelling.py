@@ -38,7 +38,7 @@ from otrbm.mesh.tags import CANONICAL_TAGS
 from otrbm.mesh.tetmesh import orient_surface
 from otrbm.mesh.topology import match_rows
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from conftest import DATA  # noqa: E402  (../shared/data)
 BIVME = DATA / "biv-me"
 MODEL = BIVME / "model"
 HEART_SIZE = 2.5  # mm

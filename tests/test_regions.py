@@ -8,7 +8,6 @@ not), 60°/90° sectors, levels of equal long-axis extent, apical cap below the 
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,7 +27,7 @@ from otrbm.compare.regions import (
 )
 from otrbm.mesh.topology import TET_EDGES
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from conftest import DATA  # noqa: E402  (../shared/data)
 BIVME = DATA / "biv-me"
 FIT = BIVME / "fits" / "patient1_model_frame_000.txt"
 
