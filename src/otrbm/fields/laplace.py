@@ -185,6 +185,10 @@ class LaplaceOperator:
         self.assembly_seconds = time.perf_counter() - t0
         self.setup_seconds = 0.0
 
+    def release(self) -> None:
+        """Drop the cached solver set-ups (AMG hierarchies, factorisations); the matrix stays."""
+        self._cache.clear()
+
     def _prepare(self, fixed: np.ndarray):
         key = hashlib.blake2b(fixed.tobytes(), digest_size=16).digest()
         if key not in self._cache:

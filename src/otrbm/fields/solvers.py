@@ -92,12 +92,15 @@ def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     try:
         np.random.seed(20190101)
         # plain aggregation (no prolongator smoothing): ~10x cheaper set-up than smoothed
-        # aggregation; an exact sparse-LU solve on a coarsest level of up to 5000 unknowns
-        # halves the CG iterations compared with a tiny coarsest level (measured on the
-        # OT-RBM problems: 18 instead of 35 iterations at 40 k unknowns)
+        # aggregation. Aggregation coarsens ~24x, so a coarsest level of up to n/20 unknowns
+        # makes it a two-level method with an exact sparse-LU coarse solve, which halves the
+        # CG iterations compared with more levels (measured on the OT-RBM problems: 18
+        # instead of 35 at 40 k unknowns, 20 instead of 42 at 600 k). Capped at 30 000 so the
+        # LU factor stays small (memory) on million-node meshes.
+        coarse = min(max(5000, A.shape[0] // 20), 30_000)
         ml = pyamg.smoothed_aggregation_solver(
-            A, symmetry="symmetric", max_coarse=5000, coarse_solver="splu", smooth=None,
-            improve_candidates=None, presmoother=smoother, postsmoother=smoother,
+            A, symmetry="symmetric", max_coarse=coarse, coarse_solver="splu",
+            smooth=None, improve_candidates=None, presmoother=smoother, postsmoother=smoother,
         )
     finally:
         np.random.set_state(state)

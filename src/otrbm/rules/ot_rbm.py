@@ -176,6 +176,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     dir_phi += [(mesh.nodes("epi"), tp.phi_epi), (mesh.nodes("lv_endo"), tp.phi_lv_endo),
                 (mesh.nodes("rv_endo"), tp.phi_rv_endo)]
     phi = solve_logged(op_all, dir_phi, "phi", log)
+    op_all.release()  # σ uses other Dirichlet nodes: the Φ hierarchy is not needed again
     timings["phi"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -221,6 +222,8 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
         op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol, gradients=shared, matrix=rest)
         if v == LV:
             lv_matrix = op.K
+        else:
+            del lv_matrix
         dom = np.zeros(n, dtype=bool)
         dom[op.domain_nodes] = True
         apex_tag, in_tag, out_tag = _VALVES[v]
@@ -255,6 +258,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
         psi_basal[own], psi_ot[own], psi[own], w[own] = pb[own], po[own], pv[own], wv[own]
         grad_psi[own] = g[own]
         side_grad[v], side_w[v] = g, np.clip(wv, 0.0, 1.0)
+        op.release()
         timings[f"fields_{name}"] = time.perf_counter() - t
 
     # ---- 3. septal field
