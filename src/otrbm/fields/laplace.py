@@ -283,10 +283,3 @@ def solve_logged(op: LaplaceOperator, dirichlet: Dirichlet, name: str, log: list
     log.append({"field": name, "iterations": sol.iterations, "residual": sol.residual,
                 "method": sol.method, "seconds": sol.seconds})
     return sol.values
-
-
-def dirichlet_from_tags(mesh, values: dict[str, float]) -> list[tuple[np.ndarray, float]]:
-    """``[(nodes of tag, value), ...]`` for a ``{tag: value}`` dict, raising on missing tags."""
-    mesh.require(*values)
-    return [(mesh.nodes(name), float(v)) for name, v in values.items()]
-

@@ -214,16 +214,14 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     grad_psi = np.zeros((n, 3))
     side_grad = {}  # per ventricle: nodal ∇Ψ over that ventricle's tets (for the interface)
     side_w = {}
+    lv_matrix = None
     for v in (LV, RV):
         t = time.perf_counter()
         mask = tet_ventricle == v
         # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
-        rest = None if v == LV else (op_all.K - lv_matrix).tocsr()
+        rest = None if lv_matrix is None else (op_all.K - lv_matrix).tocsr()
         op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol, gradients=shared, matrix=rest)
-        if v == LV:
-            lv_matrix = op.K
-        else:
-            del lv_matrix
+        lv_matrix = op.K if v == LV else None
         dom = np.zeros(n, dtype=bool)
         dom[op.domain_nodes] = True
         apex_tag, in_tag, out_tag = _VALVES[v]
