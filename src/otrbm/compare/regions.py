@@ -97,7 +97,7 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import LabelError
 from ..fields.laplace import LaplaceOperator
 from ..mesh.core import Mesh
-from ..mesh.topology import TET_EDGES, face_components, interior_face_pairs, tet_components
+from ..mesh.topology import TET_EDGES, face_components, label_interface, without_islands
 
 LV, RV = 0, 1
 
@@ -185,12 +185,11 @@ class VentricleFields:
         if "phi" in mesh.point_data and tie.any():
             phi = np.asarray(mesh.point_data["phi"]).reshape(-1)
             tet_v[tie] = (phi[mesh.tets[tie]].mean(axis=1) > 0).astype(np.int8)
-        tet_v = _without_islands(tet_v, mesh.tets, mesh.n_points)
-        faces, pairs = interior_face_pairs(mesh.tets, mesh.n_points)
+        tet_v = without_islands(tet_v, mesh.tets, mesh.n_points)
         on_epi = np.zeros(mesh.n_points, dtype=bool)
         on_epi[mesh.nodes("epi")] = True
-        cut = (tet_v[pairs[:, 0]] != tet_v[pairs[:, 1]]) & ~on_epi[faces].any(axis=1)
-        return cls(node_v, tet_v, np.asarray(mesh.point_data["w"]).reshape(-1), faces[cut])
+        faces = label_interface(mesh.tets, tet_v, mesh.n_points, exclude=on_epi)
+        return cls(node_v, tet_v, np.asarray(mesh.point_data["w"]).reshape(-1), faces)
 
 
 @dataclass
@@ -233,19 +232,6 @@ class RegionResult:
 
 
 # ----------------------------------------------------------------------------- helpers
-def _without_islands(tet_ventricle: np.ndarray, tets: np.ndarray, n: int) -> np.ndarray:
-    """Keep the largest connected piece of each ventricle's tets; the rest go to the other ventricle."""
-    out = tet_ventricle.copy()
-    for v in (LV, RV):
-        idx = np.flatnonzero(out == v)
-        if len(idx) == 0:
-            continue
-        ncomp, label = tet_components(tets[idx], n)
-        if ncomp > 1:
-            out[idx[label != np.argmax(np.bincount(label))]] = 1 - v
-    return out
-
-
 def _centroid(mesh: Mesh, tag: str) -> np.ndarray:
     return mesh.points[mesh.nodes(tag)].mean(axis=0)
 

@@ -24,7 +24,7 @@ from ..errors import LabelError, SolverError
 from ..mesh.topology import TET_EDGES
 from .solvers import Solve, make_solver
 
-_CHUNK = 1_000_000  # tets per assembly chunk
+_CACHE_CHUNK = 16_384  # tets per chunk of element-wise work: the temporaries stay in cache
 
 
 def gradient_components(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -36,8 +36,8 @@ def gradient_components(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarra
     m = len(tets)
     G = np.empty((3, m, 4))
     vol = np.empty(m)
-    for s in range(0, m, _CHUNK // 4):
-        e = slice(s, s + _CHUNK // 4)
+    for s in range(0, m, _CACHE_CHUNK):
+        e = slice(s, s + _CACHE_CHUNK)
         X, Y, Z = (points[:, k][tets[e]] for k in range(3))  # (c, 4) each
         ax, ay, az = X[:, 1] - X[:, 0], Y[:, 1] - Y[:, 0], Z[:, 1] - Z[:, 0]
         bx, by, bz = X[:, 2] - X[:, 0], Y[:, 2] - Y[:, 0], Z[:, 2] - Z[:, 0]
@@ -69,20 +69,38 @@ def barycentric_gradients(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndar
     return G.transpose(1, 2, 0), vol
 
 
-def _edge_values(G: np.ndarray, vol: np.ndarray, conductivity: np.ndarray | None) -> np.ndarray:
-    """Per-tet edge entries ``vol · ∇φ_a · D ∇φ_b`` for the six edges, shape (M, 6)."""
-    m = G.shape[1]
-    vals = np.empty((m, 6))
+def _upper_entries(
+    points: np.ndarray,
+    tets: np.ndarray,
+    conductivity: np.ndarray | None,
+    gradients: tuple[np.ndarray, np.ndarray] | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-tet edge entries ``vol · ∇φ_a · D ∇φ_b`` of the six edges and their (lo, hi) node pairs.
+
+    Returns ``(lo, hi, values)``, each of length 6·M. Computed in chunks small enough
+    to stay in cache: the chained element-wise products then run 2–4x faster than on
+    whole-mesh arrays (measured at 0.4 M and 5 M tets).
+    """
+    n, m = len(points), len(tets)
+    idx = np.int32 if n < 2**31 - 1 else np.int64
+    lo, hi, val = np.empty((m, 6), dtype=idx), np.empty((m, 6), dtype=idx), np.empty((m, 6))
     D = None if conductivity is None else np.asarray(conductivity, dtype=np.float64)
-    for e, (a, b) in enumerate(TET_EDGES):
-        if D is None or D.ndim == 1:
-            v = G[0][:, a] * G[0][:, b] + G[1][:, a] * G[1][:, b] + G[2][:, a] * G[2][:, b]
-            if D is not None:
-                v = v * D
-        else:
-            v = sum(G[k][:, a] * D[:, k, l] * G[l][:, b] for k in range(3) for l in range(3))
-        vals[:, e] = v * vol
-    return vals
+    for s in range(0, m, _CACHE_CHUNK):
+        e = slice(s, s + _CACHE_CHUNK)
+        t = tets[e]
+        G, vol = gradient_components(points, t) if gradients is None else (gradients[0][:, e], gradients[1][e])
+        d = None if D is None else D[e]
+        for q, (a, b) in enumerate(TET_EDGES):
+            np.minimum(t[:, a], t[:, b], out=lo[e, q], casting="unsafe")
+            np.maximum(t[:, a], t[:, b], out=hi[e, q], casting="unsafe")
+            if d is None or d.ndim == 1:
+                v = G[0][:, a] * G[0][:, b] + G[1][:, a] * G[1][:, b] + G[2][:, a] * G[2][:, b]
+                if d is not None:
+                    v *= d
+            else:
+                v = sum(G[k][:, a] * d[:, k, l] * G[l][:, b] for k in range(3) for l in range(3))
+            val[e, q] = v * vol
+    return lo.reshape(-1), hi.reshape(-1), val.reshape(-1)
 
 
 def stiffness(
@@ -100,22 +118,7 @@ def stiffness(
     ``gradients`` optionally passes ``gradient_components(points, tets)`` already computed.
     """
     n = len(points)
-    idx = np.int32 if n < 2**31 - 1 else np.int64
-    rows, cols, data = [], [], []
-    for start in range(0, len(tets), _CHUNK):
-        t = tets[start : start + _CHUNK]
-        if gradients is None:
-            G, vol = gradient_components(points, t)
-        else:
-            G, vol = gradients[0][:, start : start + _CHUNK], gradients[1][start : start + _CHUNK]
-        cond = None if conductivity is None else np.asarray(conductivity)[start : start + _CHUNK]
-        vals = _edge_values(G, vol, cond).ravel()
-        i, j = t[:, TET_EDGES[:, 0]].ravel(), t[:, TET_EDGES[:, 1]].ravel()
-        rows.append(np.minimum(i, j).astype(idx))
-        cols.append(np.maximum(i, j).astype(idx))
-        data.append(vals)
-    lo, hi, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(data)
-    del rows, cols, data
+    lo, hi, v = _upper_entries(points, tets, conductivity, gradients)
     upper = sp.coo_matrix((v, (lo, hi)), shape=(n, n)).tocsr()  # sums duplicate edges
     del lo, hi, v
     off = (upper + upper.T).tocsr()
@@ -182,12 +185,37 @@ class LaplaceOperator:
         self.solver = solver
         self.tol = tol
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, sp.csr_matrix, Solve, str]] = {}
+        self._parts: tuple[int, np.ndarray] | None = None  # connected parts of the domain, found on first solve
         self.assembly_seconds = time.perf_counter() - t0
         self.setup_seconds = 0.0
 
     def release(self) -> None:
         """Drop the cached solver set-ups (AMG hierarchies, factorisations); the matrix stays."""
         self._cache.clear()
+
+    def _require_anchored(self, fixed: np.ndarray) -> None:
+        """Raise when a connected part of the (sub)domain holds no Dirichlet node (singular system).
+
+        A part of the free nodes that touches no Dirichlet node has no edge leaving it,
+        so it is a whole connected part of the domain: the parts are found once per operator.
+        """
+        d = self.domain_nodes
+        if self._parts is None:
+            ncomp, part = connected_components(self.K[d][:, d], directed=False)
+            label = np.full(self.n, -1, dtype=np.int64)
+            label[d] = part
+            self._parts = (ncomp, label)
+        ncomp, label = self._parts
+        anchored = np.zeros(ncomp, dtype=bool)
+        anchored[label[fixed]] = True  # fixed nodes lie in the domain
+        bad = d[~anchored[label[d]]]
+        if len(bad):
+            parts = len(np.unique(label[bad]))
+            raise SolverError(
+                f"{parts} connected part(s) of the domain ({len(bad)} nodes) touch no "
+                "Dirichlet boundary, so the Laplace problem has no unique solution. Fix: tag a boundary "
+                "in every part, or remove the disconnected pieces (`otrbm check` lists components)"
+            )
 
     def _prepare(self, fixed: np.ndarray):
         key = hashlib.blake2b(fixed.tobytes(), digest_size=16).digest()
@@ -200,7 +228,7 @@ class LaplaceOperator:
             free = np.flatnonzero(in_domain & ~is_fixed)
             Kf = self.K[free][:, free].tocsr()
             Kfd = self.K[free][:, fixed].tocsr()
-            _require_anchored(Kf, Kfd)
+            self._require_anchored(fixed)
             solve, method = make_solver(Kf, self.solver, self.tol)
             self._cache[key] = (free, Kfd, Kf, solve, method)
             self.setup_seconds += time.perf_counter() - t0
@@ -246,23 +274,6 @@ class LaplaceOperator:
                 "Fix: make sure every connected part touches a tagged boundary"
             )
         return LaplaceSolution(u, self.domain_nodes, its, res, method, secs)
-
-
-def _require_anchored(Kf: sp.csr_matrix, Kfd: sp.csr_matrix) -> None:
-    """Raise when a connected part of the free nodes touches no Dirichlet node (singular system)."""
-    if Kf.shape[0] == 0:
-        return
-    ncomp, label = connected_components(Kf, directed=False)
-    touches = np.diff(Kfd.indptr) > 0
-    anchored = np.zeros(ncomp, dtype=bool)
-    anchored[label[touches]] = True
-    if not anchored.all():
-        bad = np.flatnonzero(~anchored[label])
-        raise SolverError(
-            f"{int((~anchored).sum())} connected part(s) of the domain ({len(bad)} nodes) touch no "
-            "Dirichlet boundary, so the Laplace problem has no unique solution. Fix: tag a boundary "
-            "in every part, or remove the disconnected pieces (`otrbm check` lists components)"
-        )
 
 
 def solve_laplace(

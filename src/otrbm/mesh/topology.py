@@ -56,15 +56,53 @@ def boundary_faces(tets: np.ndarray, n_points: int | None = None) -> tuple[np.nd
 
 
 def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs of tetrahedra sharing a face: ``(faces (F,3), pairs (F,2))``."""
+    """Pairs of tetrahedra sharing a face: ``(faces (F,3), pairs (F,2))``.
+
+    Faces are node triples in ascending order (unoriented).
+    """
     n = int(tets.max()) + 1 if n_points is None else n_points
-    faces = all_tet_faces(tets).reshape(-1, 3)
-    keys = row_keys(faces, n)
+    if float(n) ** 3 >= 2**62:  # positional keys would overflow: general row matching
+        keys = row_keys(all_tet_faces(tets).reshape(-1, 3), n)
+    else:
+        # sort each tet once: its four faces (drop one vertex) are then sorted triples
+        s = np.sort(tets, axis=1).astype(np.int64)
+        keys = np.empty((len(tets), 4), dtype=np.int64)
+        for j in range(4):
+            a, b, c = (s[:, k] for k in range(4) if k != j)
+            keys[:, j] = (a * n + b) * n + c
+        keys = keys.reshape(-1)
     order = np.argsort(keys)  # equal keys end up adjacent; deterministic for a given input
     ks = keys[order]
     same = np.flatnonzero(ks[1:] == ks[:-1])
     a, b = order[same], order[same + 1]
-    return faces[a], np.stack([a // 4, b // 4], axis=1)
+    if float(n) ** 3 >= 2**62:
+        faces = np.sort(all_tet_faces(tets).reshape(-1, 3)[a], axis=1)
+    else:
+        k = ks[same]
+        faces = np.stack([k // (n * n), (k // n) % n, k % n], axis=1)
+    return faces.astype(tets.dtype, copy=False), np.stack([a // 4, b // 4], axis=1)
+
+
+def label_interface(tets: np.ndarray, tet_label: np.ndarray, n_points: int,
+                    exclude: np.ndarray | None = None) -> np.ndarray:
+    """Faces (F, 3), node triples in ascending order, shared by a tet of label 0 and a tet of label 1.
+
+    Faces with a node in ``exclude`` (boolean node mask, e.g. the epicardium) are left out.
+
+    Only tets with at least three nodes touched by both labels can hold such a face,
+    so the face matching runs on that thin band, not on the whole mesh.
+    """
+    touched = np.zeros((n_points, 2), dtype=bool)
+    for v in (0, 1):
+        touched[tets[tet_label == v].reshape(-1), v] = True
+    both = touched.all(axis=1)
+    band = np.flatnonzero(both[tets].sum(axis=1) >= 3)
+    if len(band) == 0:
+        return np.zeros((0, 3), dtype=tets.dtype)
+    faces, pairs = interior_face_pairs(tets[band], n_points)
+    lab = tet_label[band]
+    faces = faces[lab[pairs[:, 0]] != lab[pairs[:, 1]]]
+    return faces if exclude is None else faces[~exclude[faces].any(axis=1)]
 
 
 def match_rows(query: np.ndarray, reference: np.ndarray, n: int) -> np.ndarray:
@@ -106,14 +144,36 @@ def node_adjacency(tets: np.ndarray, n_points: int) -> sp.csr_matrix:
 def tet_components(tets: np.ndarray, n_points: int) -> tuple[int, np.ndarray]:
     """Connected components of tetrahedra (joined through shared nodes).
 
-    Returns ``(count, label per tet)``.
+    Returns ``(count, label per tet)``, labels numbered by their lowest node.
+    The graph is the tet–node incidence itself (tet rows point to their four
+    nodes), so building it needs no sort: linear time and memory.
     """
-    ncomp, node_label = connected_components(node_adjacency(tets, n_points), directed=False)
-    tet_label = node_label[tets[:, 0]]
-    used = np.unique(tet_label)
-    remap = np.full(ncomp, -1)
-    remap[used] = np.arange(len(used))
-    return len(used), remap[tet_label]
+    k = len(tets)
+    if k == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    idx = np.int32 if n_points + k < 2**31 - 1 else np.int64
+    indptr = np.concatenate([np.zeros(n_points, dtype=idx), np.arange(0, 4 * k + 1, 4, dtype=idx)])
+    g = sp.csr_matrix((np.ones(4 * k, dtype=np.int8), tets.reshape(-1).astype(idx), indptr),
+                      shape=(n_points + k, n_points + k))
+    ncomp, label = connected_components(g, directed=True, connection="weak")
+    tet_label = label[n_points:]
+    used = np.bincount(tet_label, minlength=ncomp) > 0
+    remap = np.cumsum(used) - 1
+    return int(used.sum()), remap[tet_label]
+
+
+def without_islands(tet_label: np.ndarray, tets: np.ndarray, n_points: int) -> np.ndarray:
+    """For a two-valued (0/1) tet labelling, keep the largest node-connected piece of each
+    label; the tets of every smaller piece take the other label."""
+    out = tet_label.copy()
+    for v in (0, 1):
+        idx = np.flatnonzero(out == v)
+        if len(idx) == 0:
+            continue
+        ncomp, label = tet_components(tets[idx], n_points)
+        if ncomp > 1:
+            out[idx[label != np.argmax(np.bincount(label))]] = 1 - v
+    return out
 
 
 def face_components(faces: np.ndarray, n_points: int) -> tuple[int, np.ndarray]:

@@ -5,8 +5,9 @@ Pipeline (paper Sec. 2.3; equations and conventions in the method notes §2–3)
 1. Φ on the whole mesh (``lv_endo`` = −2, ``rv_endo`` = +1, ``epi`` = 0). A tet is
    LV when the mean of Φ over its nodes is negative, RV otherwise; a node takes the
    sign of Φ, and a node with Φ = 0 (epicardium) the sign of its tets' mean Φ; only
-   the largest face-connected piece of each ventricle's tets is kept (islands of a few
-   tets near the grooves go to the other ventricle). The **septal interface** is the set of faces between an LV tet and an RV tet with no
+   the largest connected piece of each ventricle's tets is kept (islands of a few
+   tets near the grooves, which would make that ventricle's Laplace problems
+   singular, go to the other ventricle). The **septal interface** is the set of faces between an LV tet and an RV tet with no
    node on ``epi``.
 2. On each ventricle's tets (zero flux across the interface): Ψ_basal (apex 0,
    inflow valve 1), Ψ_OT (apex 0, outflow valve 1), w (apex 1, inflow 1, outflow 0);
@@ -34,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import dijkstra
 
 from ..errors import LabelError
 from ..fields.axes import tet_frames
@@ -42,7 +43,7 @@ from ..fields.gradients import GradientOperator
 from ..fields.laplace import LaplaceOperator, solve_logged
 from ..mesh.core import Mesh
 from ..mesh.tags import FIBER_TAGS
-from ..mesh.topology import TET_EDGES, interior_face_pairs
+from ..mesh.topology import TET_EDGES, label_interface, without_islands
 from .params import AngleSet, FiberParams
 from .repair import fill_from_neighbours, repair_directions
 from .rotation import axis_angle_deg, helix_angle, measured_angles, normalize, orthonormal_basis, rotate_basis
@@ -182,8 +183,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     t = time.perf_counter()
     rel = phi - tp.phi_epi
     tet_rel = rel[tets].mean(axis=1)
-    faces, pairs = interior_face_pairs(tets, n)
-    tet_ventricle = _without_islands((tet_rel > 0).astype(np.int8), pairs)
+    tet_ventricle = without_islands((tet_rel > 0).astype(np.int8), tets, n)
     node_mean = grads.average(tet_rel)
     node_v = np.where(rel != 0, rel > 0, node_mean > 0).astype(np.int8)
     touches = np.zeros((n, 2), dtype=bool)
@@ -199,8 +199,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
             )
     on_epi = np.zeros(n, dtype=bool)
     on_epi[mesh.nodes("epi")] = True
-    cut = (tet_ventricle[pairs[:, 0]] != tet_ventricle[pairs[:, 1]]) & ~on_epi[faces].any(axis=1)
-    interface_faces = faces[cut]
+    interface_faces = label_interface(tets, tet_ventricle, n, exclude=on_epi)
     interface_nodes = np.unique(interface_faces)
     if len(interface_nodes) == 0:
         raise LabelError(
@@ -318,36 +317,19 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     )
 
 
-def _without_islands(tet_ventricle: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """Give small disconnected pieces of one ventricle's tets to the other ventricle.
-
-    Classifying tets by the sign of Φ can leave islands of a few tets (near the
-    interventricular grooves) cut off from their ventricle; the per-ventricle
-    Laplace problems would be singular there. Only the largest face-connected
-    piece of each ventricle is kept. ``pairs`` are the tets sharing each interior face.
-    """
-    out = tet_ventricle.copy()
-    m = len(out)
-    for v in (LV, RV):
-        same = (out[pairs[:, 0]] == v) & (out[pairs[:, 1]] == v)
-        e = pairs[same]
-        g = sp.coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(m, m))
-        _, label = connected_components(g, directed=False)
-        mine = out == v
-        if not mine.any():
-            continue
-        counts = np.bincount(label[mine])
-        keep = np.argmax(counts)
-        out[mine & (label != keep)] = 1 - v
-    return out
-
-
 def edge_graph(K: sp.csr_matrix, points: np.ndarray) -> sp.csr_matrix:
-    """Mesh edges (the off-diagonal pattern of a stiffness matrix) weighted by their length (mm)."""
-    rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
-    off = rows != K.indices
-    r, c = rows[off], K.indices[off]
-    return sp.csr_matrix((np.linalg.norm(points[r] - points[c], axis=1), (r, c)), shape=K.shape)
+    """Mesh edges (the off-diagonal pattern of a stiffness matrix) weighted by their length (mm).
+
+    Each edge is stored once (upper triangle, i < j): use it as an undirected graph.
+    """
+    n = K.shape[0]
+    rows = np.repeat(np.arange(n, dtype=K.indices.dtype), np.diff(K.indptr))
+    up = K.indices > rows
+    r, c = rows[up], K.indices[up]
+    d = points[r] - points[c]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(r, minlength=n), out=indptr[1:])
+    return sp.csr_matrix((np.sqrt(np.einsum("ij,ij->i", d, d)), c, indptr), shape=K.shape)
 
 
 def nearest_source(graph: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
