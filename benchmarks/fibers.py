@@ -3,12 +3,15 @@
 Cases (meshes are built once and cached in ``benchmarks/.cache``; building is not timed here):
 
 * ``patient-1.0mm``, ``patient-0.7mm``: the real biv-me patient (frame 0) tetrahedralised at 1.0 / 0.7 mm;
-* ``heart-1.0mm``: the built-in biventricle at 1.0 mm (about the paper's ~80 k nodes);
+* ``heart-80k``: the built-in biventricle at 0.95 mm: 81 k nodes / 384 k tets, the paper's size;
+* ``heart-1.0mm``: the built-in biventricle at 1.0 mm (71 k nodes);
 * ``heart-1M``: the built-in biventricle at 0.8 mm, refined once uniformly (~1 M nodes).
 
 Each case runs in its own process so its peak memory (max RSS, MB) is its own; ``first_call_s``
-includes one-off lazy imports, ``total_s`` is a second (warm) call below 300 k nodes. Writes
-``benchmarks/results/fibers.json``. Targets (2 cores): ≤ 3 s at 80 k nodes, ≤ 90 s and ≤ 4 GB at 1 M.
+includes one-off lazy imports. Below 300 k nodes three more (warm) calls follow: ``total_s`` is
+their median and ``warm_runs_s`` lists them (the machine's run-to-run noise is about ±10 %); above,
+``total_s`` is the first call. Writes ``benchmarks/results/fibers.json``. Targets (2 cores):
+≤ 3 s at 80 k nodes, ≤ 90 s and ≤ 4 GB at 1 M.
 
     python benchmarks/fibers.py [--cases heart-1.0mm,patient-1.0mm]
 """
@@ -28,7 +31,7 @@ HERE = Path(__file__).resolve().parent
 CACHE = HERE / ".cache"
 RESULTS = HERE / "results"
 DATA = HERE.parents[1] / "shared" / "data" / "biv-me"
-CASES = ["heart-1.0mm", "patient-1.0mm", "patient-0.7mm", "heart-1M"]
+CASES = ["heart-80k", "heart-1.0mm", "patient-1.0mm", "patient-0.7mm", "heart-1M"]
 
 
 def build(case: str):
@@ -40,6 +43,8 @@ def build(case: str):
 
         size = float(case.split("-")[1].rstrip("m"))
         return import_bivme(DATA / "fits" / "patient1_model_frame_000.txt", size=size)
+    if case == "heart-80k":
+        return generate_heart(size=0.95)
     if case == "heart-1.0mm":
         return generate_heart(size=1.0)
     if case == "heart-1M":
@@ -72,13 +77,16 @@ def run_case(case: str) -> dict:
     t = time.perf_counter()
     r = compute_fibers(mesh)
     first = time.perf_counter() - t  # includes one-off lazy imports (pyamg, csgraph)
-    if mesh.n_points < 300_000:  # a second, warm call: the steady-state cost
-        t = time.perf_counter()
-        r = compute_fibers(mesh)
-    total = time.perf_counter() - t
+    warm = []
+    if mesh.n_points < 300_000:  # warm calls: the steady-state cost
+        for _ in range(3):
+            t = time.perf_counter()
+            r = compute_fibers(mesh)
+            warm.append(time.perf_counter() - t)
+    total = float(np.median(warm)) if warm else first
     unit = float(np.abs(np.linalg.norm(r.fiber, axis=1) - 1).max())
     return {
-        "case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total, "first_call_s": first,
+        "case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total, "first_call_s": first, "warm_runs_s": warm,
         "phases_s": {k: v for k, v in r.timings.items() if k != "total"},
         "solves": r.solves, "repaired": r.repaired,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

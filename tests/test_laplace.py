@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from otrbm.errors import SolverError
 from otrbm.fields import GradientOperator, LaplaceOperator, stiffness

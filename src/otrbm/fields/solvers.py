@@ -121,11 +121,11 @@ def vcycle(ml) -> spla.LinearOperator:
     """A symmetric V-cycle of a pyamg hierarchy as a CG preconditioner.
 
     One forward Gauss–Seidel sweep on the way down, one backward sweep on the way
-    up (so the cycle is symmetric) and an exact sparse-LU solve on the coarsest
-    level. It calls pyamg's relaxation kernel directly: on the OT-RBM problems this
-    is as effective per iteration as pyamg's symmetric-sweep cycle with two more
-    iterations, and 1.8x faster per solve, because pyamg's general cycle spends
-    ~40 % of its time in per-call checks and copies (measured at 30–60 k unknowns).
+    up (so the cycle is symmetric, as CG needs) and an exact sparse-LU solve on the
+    coarsest level, calling pyamg's relaxation kernel directly. Measured on the eight
+    OT-RBM solves at 81 k nodes: 1.39 s with pyamg's own cycle (symmetric sweeps,
+    12–20 iterations), 0.76 s with this one (15–22 iterations); pyamg's general cycle
+    spends ~40 % of its time in per-call checks and copies.
     """
     from pyamg.amg_core import gauss_seidel
 

@@ -61,9 +61,8 @@ def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[
     Faces are node triples in ascending order (unoriented).
     """
     n = int(tets.max()) + 1 if n_points is None else n_points
-    if float(n) ** 3 >= 2**62:  # positional keys would overflow: general row matching
-        keys = row_keys(all_tet_faces(tets).reshape(-1, 3), n)
-    else:
+    positional = float(n) ** 3 < 2**62  # else the keys would overflow: general row matching
+    if positional:
         # sort each tet once: its four faces (drop one vertex) are then sorted triples
         s = np.sort(tets, axis=1).astype(np.int64)
         keys = np.empty((len(tets), 4), dtype=np.int64)
@@ -71,15 +70,17 @@ def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[
             a, b, c = (s[:, k] for k in range(4) if k != j)
             keys[:, j] = (a * n + b) * n + c
         keys = keys.reshape(-1)
+    else:
+        keys = row_keys(all_tet_faces(tets).reshape(-1, 3), n)
     order = np.argsort(keys)  # equal keys end up adjacent; deterministic for a given input
     ks = keys[order]
     same = np.flatnonzero(ks[1:] == ks[:-1])
     a, b = order[same], order[same + 1]
-    if float(n) ** 3 >= 2**62:
-        faces = np.sort(all_tet_faces(tets).reshape(-1, 3)[a], axis=1)
-    else:
+    if positional:
         k = ks[same]
         faces = np.stack([k // (n * n), (k // n) % n, k % n], axis=1)
+    else:
+        faces = np.sort(all_tet_faces(tets).reshape(-1, 3)[a], axis=1)
     return faces.astype(tets.dtype, copy=False), np.stack([a // 4, b // 4], axis=1)
 
 
