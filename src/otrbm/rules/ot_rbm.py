@@ -7,8 +7,8 @@ Pipeline (paper Sec. 2.3; equations and conventions in the method notes §2–3)
    sign of Φ, and a node with Φ = 0 (epicardium) the sign of its tets' mean Φ; only
    the largest connected piece of each ventricle's tets is kept (islands of a few
    tets near the grooves, which would make that ventricle's Laplace problems
-   singular, go to the other ventricle). The **septal interface** is the set of faces between an LV tet and an RV tet with no
-   node on ``epi``.
+   singular, go to the other ventricle). The **septal interface** is the set of
+   faces between an LV tet and an RV tet with no node on ``epi``.
 2. On each ventricle's tets (zero flux across the interface): Ψ_basal (apex 0,
    inflow valve 1), Ψ_OT (apex 0, outflow valve 1), w (apex 1, inflow 1, outflow 0);
    ∇Ψ = w ∇Ψ_basal + (1 − w) ∇Ψ_OT (Eq. 1), or one field apex 0 / both valves 1
