@@ -22,6 +22,8 @@ from ..errors import SolverError
 
 #: below this many unknowns ``auto`` uses a direct factorisation (faster there)
 DIRECT_LIMIT = 6000
+#: largest coarsest AMG level (exact sparse LU there)
+COARSEST = 30_000
 
 
 @dataclass(frozen=True)
@@ -102,15 +104,16 @@ def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     try:
         np.random.seed(20190101)
         # plain aggregation (no prolongator smoothing): ~10x cheaper set-up than smoothed
-        # aggregation. Aggregation coarsens ~24x, so a coarsest level of up to n/20 unknowns
-        # makes it a two-level method with an exact sparse-LU coarse solve, which halves the
-        # CG iterations compared with more levels (measured on the OT-RBM problems: 18
-        # instead of 35 at 40 k unknowns, 20 instead of 42 at 600 k). Capped at 30 000 so the
-        # LU factor stays small (memory) on million-node meshes.
-        coarse = min(max(5000, A.shape[0] // 20), 30_000)
+        # aggregation. One aggregation step coarsens 15–24x; whenever that lands at most at
+        # COARSEST unknowns the hierarchy stops there: a two-level method with an exact
+        # sparse-LU coarse solve, which halves the CG iterations compared with more levels
+        # (measured on the OT-RBM problems: 20 instead of 40 at 100 k unknowns, 20 instead of
+        # 42 at 600 k). Only larger problems get a third level, so the LU factor stays small
+        # (memory) on million-node meshes.
+        n = A.shape[0]
+        levels = {"max_coarse": COARSEST} if n > COARSEST else {"max_coarse": 1, "max_levels": 2}
         ml = pyamg.smoothed_aggregation_solver(
-            A, symmetry="symmetric", max_coarse=coarse, coarse_solver="splu",
-            smooth=None, improve_candidates=None,
+            A, symmetry="symmetric", coarse_solver="splu", smooth=None, improve_candidates=None, **levels,
         )
     finally:
         np.random.set_state(state)
