@@ -128,7 +128,10 @@ def vcycle(ml) -> spla.LinearOperator:
     coarsest level, calling pyamg's relaxation kernel directly. Measured on the eight
     OT-RBM solves at 81 k nodes: 1.39 s with pyamg's own cycle (symmetric sweeps,
     12–20 iterations), 0.76 s with this one (15–22 iterations); pyamg's general cycle
-    spends ~40 % of its time in per-call checks and copies.
+    spends ~40 % of its time in per-call checks and copies. Intermediate levels (only
+    in hierarchies of three or more levels) get four sweeps each way: they cost ~1/20 of
+    the finest level's and bring the CG iterations at 0.7–0.8 M unknowns from 28–36 to
+    22–28 (1 M-node OT-RBM: Φ 3.5 → 2.9 s, σ 5.2 → 4.2 s).
     """
     from pyamg.amg_core import gauss_seidel
 
@@ -139,15 +142,18 @@ def vcycle(ml) -> spla.LinearOperator:
     def apply(b: np.ndarray) -> np.ndarray:  # a loop, not a recursion: no reference cycle to keep it alive
         b = np.ascontiguousarray(b, dtype=np.float64).ravel()
         down = []
-        for A, _, R in levels:
+        for k, (A, _, R) in enumerate(levels):
             x = np.zeros(A.shape[0])
-            gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, A.shape[0], 1)
+            for _ in range(1 if k == 0 else 4):
+                gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, A.shape[0], 1)
             down.append((x, b))
             b = R @ (b - A @ x)
         e = lu.solve(b)
-        for (A, P, _), (x, b) in zip(reversed(levels), reversed(down)):
+        for k in reversed(range(len(levels))):
+            (A, P, _), (x, b) = levels[k], down[k]
             x += P @ e
-            gauss_seidel(A.indptr, A.indices, A.data, x, b, A.shape[0] - 1, -1, -1)
+            for _ in range(1 if k == 0 else 4):
+                gauss_seidel(A.indptr, A.indices, A.data, x, b, A.shape[0] - 1, -1, -1)
             e = x
         return e
 
