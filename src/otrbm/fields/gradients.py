@@ -40,6 +40,7 @@ class GradientOperator:
             keep = np.zeros(m, dtype=bool)
             keep[tet_mask] = True
             w = np.where(keep, w, 0.0)
+            vals = np.where(keep[:, None], vals, 0.0)  # values outside the mask never enter (not even NaN)
         # node × tet weights: a CSC matrix whose columns are the tets' nodes, so it is built
         # from the connectivity without sorting (2.5x faster than bincounts at 5 M tets)
         B = sp.csc_matrix((np.repeat(w, 4), self.tets.reshape(-1), np.arange(0, 4 * m + 1, 4)),

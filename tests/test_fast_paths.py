@@ -1,4 +1,5 @@
-"""Topology helpers and the AMG cycle behind the OT-RBM speed work, checked against brute force."""
+"""The fast paths behind the OT-RBM speed (topology helpers, nodal averaging, AMG cycle, SPD LU),
+checked against brute force and against their defining properties."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import pyamg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from otrbm.fields import stiffness
+from otrbm.fields import GradientOperator, stiffness
 from otrbm.fields.solvers import spd_lu, vcycle
 from otrbm.mesh.shapes import box
 from otrbm.mesh.topology import (
@@ -101,3 +102,23 @@ def test_spd_lu_solves_to_round_off():
     b = np.random.default_rng(1).standard_normal(m.n_points)
     x = spd_lu(K).solve(b)
     assert np.linalg.norm(K @ x - b) <= 1e-10 * np.linalg.norm(b)
+
+
+def test_masked_nodal_average_matches_the_definition_and_ignores_values_outside():
+    m = box(4)
+    g = GradientOperator(m.points, m.tets)
+    rng = np.random.default_rng(2)
+    vals = rng.standard_normal((m.n_tets, 3))
+    mask = m.points[m.tets].mean(axis=1)[:, 0] < 0.5
+    want = np.zeros((m.n_points, 3))
+    wsum = np.zeros(m.n_points)
+    for t in np.flatnonzero(mask):  # the definition, one tet at a time
+        for i in m.tets[t]:
+            want[i] += g.volumes[t] * vals[t]
+            wsum[i] += g.volumes[t]
+    touched = wsum > 0
+    want[touched] /= wsum[touched, None]
+    vals[~mask] = np.nan
+    got = g.average(vals, mask)
+    assert np.allclose(got, want, atol=1e-12) and np.isfinite(got).all()
+    assert not got[~touched].any()
