@@ -84,18 +84,26 @@ def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[
     return faces.astype(tets.dtype, copy=False), np.stack([a // 4, b // 4], axis=1)
 
 
+def label_touch(tets: np.ndarray, tet_label: np.ndarray, n_points: int) -> np.ndarray:
+    """(N, 2) boolean: does node i belong to a tet of label 0 / of label 1."""
+    touched = np.zeros((n_points, 2), dtype=bool)
+    for v in (0, 1):
+        touched[tets[tet_label == v].reshape(-1), v] = True
+    return touched
+
+
 def label_interface(tets: np.ndarray, tet_label: np.ndarray, n_points: int,
-                    exclude: np.ndarray | None = None) -> np.ndarray:
+                    exclude: np.ndarray | None = None, touched: np.ndarray | None = None) -> np.ndarray:
     """Faces (F, 3), node triples in ascending order, shared by a tet of label 0 and a tet of label 1.
 
-    Faces with a node in ``exclude`` (boolean node mask, e.g. the epicardium) are left out.
+    Faces with a node in ``exclude`` (boolean node mask, e.g. the epicardium) are left out;
+    ``touched`` is :func:`label_touch` of the same labelling when the caller has it already.
 
     Only tets with at least three nodes touched by both labels can hold such a face,
     so the face matching runs on that thin band, not on the whole mesh.
     """
-    touched = np.zeros((n_points, 2), dtype=bool)
-    for v in (0, 1):
-        touched[tets[tet_label == v].reshape(-1), v] = True
+    if touched is None:
+        touched = label_touch(tets, tet_label, n_points)
     both = touched.all(axis=1)
     band = np.flatnonzero(both[tets].sum(axis=1) >= 3)
     if len(band) == 0:

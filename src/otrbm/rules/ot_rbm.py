@@ -43,7 +43,7 @@ from ..fields.gradients import GradientOperator
 from ..fields.laplace import LaplaceOperator, solve_logged
 from ..mesh.core import Mesh
 from ..mesh.tags import FIBER_TAGS
-from ..mesh.topology import TET_EDGES, label_interface, without_islands
+from ..mesh.topology import TET_EDGES, label_interface, label_touch, without_islands
 from .params import AngleSet, FiberParams
 from .repair import fill_from_neighbours, repair_directions
 from .rotation import axis_angle_deg, helix_angle, measured_angles, normalize, orthonormal_basis, rotate_basis
@@ -186,9 +186,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
     tet_ventricle = without_islands((tet_rel > 0).astype(np.int8), tets, n)
     node_mean = grads.average(tet_rel)
     node_v = np.where(rel != 0, rel > 0, node_mean > 0).astype(np.int8)
-    touches = np.zeros((n, 2), dtype=bool)
-    for v in (LV, RV):
-        touches[tets[tet_ventricle == v].reshape(-1), v] = True
+    touches = label_touch(tets, tet_ventricle, n)
     node_v[(node_v == RV) & ~touches[:, RV]] = LV
     node_v[(node_v == LV) & ~touches[:, LV]] = RV
     for v in (LV, RV):
@@ -199,7 +197,7 @@ def compute_fibers(mesh: Mesh, params: FiberParams | None = None) -> FiberResult
             )
     on_epi = np.zeros(n, dtype=bool)
     on_epi[mesh.nodes("epi")] = True
-    interface_faces = label_interface(tets, tet_ventricle, n, exclude=on_epi)
+    interface_faces = label_interface(tets, tet_ventricle, n, exclude=on_epi, touched=touches)
     interface_nodes = np.unique(interface_faces)
     if len(interface_nodes) == 0:
         raise LabelError(
