@@ -70,10 +70,45 @@ def test_vtk_roundtrip_lossless(rich, tmp_path, ext):
     assert_same(rich, read_mesh(path))
 
 
-def test_vtu_is_compressed_binary(rich, tmp_path):
-    write_mesh(rich, tmp_path / "m.vtu")
+def test_vtu_is_uncompressed_inline_binary(rich, tmp_path):
+    head = _written_head(rich, tmp_path / "m.vtu")
+    assert b'format="binary"' in head and b'format="ascii"' not in head and b"compressor" not in head
+
+
+def test_vtu_lz4_is_appended_raw_and_reads_back(rich, tmp_path):
+    head = _written_head(rich, tmp_path / "m.vtu", compression="lz4")
+    assert b'format="appended"' in head and b"vtkLZ4DataCompressor" in head
+    assert b'encoding="raw"' in (tmp_path / "m.vtu").read_bytes()
+    assert_same(rich, read_mesh(tmp_path / "m.vtu"))
+
+
+def _written_head(mesh, path, **kw) -> bytes:
+    write_mesh(mesh, path, **kw)
+    return path.read_bytes()[:1000]
+
+
+@pytest.mark.parametrize("compression", ["zlib", "none"])
+def test_vtu_compressions_roundtrip_and_meshio_reads_them(rich, tmp_path, compression):
+    meshio = pytest.importorskip("meshio")
+    write_mesh(rich, tmp_path / "m.vtu", compression=compression)
     head = (tmp_path / "m.vtu").read_bytes()[:400]
-    assert b"vtkZLibDataCompressor" in head and b'format="ascii"' not in head
+    assert (b"vtkZLibDataCompressor" in head) == (compression == "zlib") and b'format="appended"' not in head
+    assert_same(rich, read_mesh(tmp_path / "m.vtu"))
+    m = meshio.read(tmp_path / "m.vtu")
+    assert np.array_equal(m.points, rich.points) and m.cells_dict["tetra"].tolist() == rich.tets.tolist()
+    assert_same(rich, from_meshio(m))
+    with pytest.raises(MeshFormatError, match="unknown compression"):
+        write_mesh(rich, tmp_path / "x.vtu", compression="gzip")
+    assert not (tmp_path / "x.vtu").exists()
+
+
+def test_vtu_compression_from_the_environment(rich, tmp_path, monkeypatch):
+    monkeypatch.setenv("OTRBM_VTU_COMPRESSION", "zlib")
+    assert b"vtkZLibDataCompressor" in _written_head(rich, tmp_path / "m.vtu")
+    assert b"vtkLZ4DataCompressor" in _written_head(rich, tmp_path / "l.vtu", compression="lz4")  # explicit wins
+    monkeypatch.setenv("OTRBM_VTU_COMPRESSION", "bz2")
+    with pytest.raises(MeshFormatError, match="unknown compression 'bz2' \\(from OTRBM_VTU_COMPRESSION\\)"):
+        write_mesh(rich, tmp_path / "x.vtu")
 
 
 def test_meshio_and_pyvista_objects_roundtrip(rich):

@@ -246,11 +246,14 @@ def test_uniform_refinement_is_conforming_and_keeps_tags():
 
 def test_tet_faces_index_matches_find_faces_and_boundary_faces():
     from conftest import shared_heart
-    from otrbm.mesh.topology import TetFaces, boundary_faces, find_faces
+    from otrbm.mesh.topology import TetFaces, boundary_faces, find_faces, interior_face_pairs, row_keys
 
     m = shared_heart(3.0)
     index = TetFaces(m.tets, m.n_points)
-    query = np.vstack([m.faces, m.faces[:, ::-1], [[0, 1, 2]]])  # reversed faces match too; a non-face does not
+    inner, pairs = interior_face_pairs(m.tets, m.n_points)  # shared by two tets: the lower one is returned
+    query = np.vstack([m.faces, m.faces[:, ::-1], inner[:500], [[0, 1, 2]]])  # reversed faces match; a non-face not
+    assert np.array_equal(index.find(inner[:500]), pairs[:500].min(axis=1))
+    assert np.array_equal(np.sort(index.keys), np.sort(row_keys(index.faces, m.n_points)))
     assert np.array_equal(index.find(query), find_faces(m.tets, query, m.n_points))
     assert index.find(query)[-1] == -1 or set(query[-1]) <= set(m.tets[index.find(query)[-1]])
     faces, owner = index.boundary()

@@ -233,12 +233,13 @@ class OutputSet:
     def __exit__(self, *exc: object) -> None:
         self.discard()  # staging folders never outlive the command, whatever happened
 
-    def add_mesh(self, mesh, path: str | os.PathLike, regions: Any = None) -> None:
+    def add_mesh(self, mesh, path: str | os.PathLike, regions: Any = None, compression: str | None = None) -> None:
         """Write ``mesh`` at ``path`` (format from the extension; openCARP base names too).
 
-        ``regions``: openCARP ``.elem`` region ids (a TOML file or a dict; see :func:`otrbm.io.carp.write_carp`).
+        ``regions``: openCARP ``.elem`` region ids (a TOML file or a dict; see :func:`otrbm.io.carp.write_carp`);
+        ``compression``: of a ``.vtu`` (:data:`otrbm.io.vtk.COMPRESSIONS`).
         """
-        self._items.append(("mesh", Path(path), (mesh, regions)))
+        self._items.append(("mesh", Path(path), (mesh, regions, compression)))
 
     def add_text(self, path: str | os.PathLike, text: str) -> None:
         """Write UTF-8 ``text`` at ``path``."""
@@ -288,7 +289,7 @@ class OutputSet:
         try:
             for kind, path, what in self._items:
                 if kind == "mesh":
-                    what, regions = what
+                    what, regions, compression = what
                     check_tag_names(what, path)
                 if kind == "mesh" and detect_format(path, reading=False) == "carp":
                     from ..io.carp import carp_base
@@ -308,7 +309,7 @@ class OutputSet:
                     stale += _stale_carp(base, names)
                 elif kind == "mesh":
                     targets.append(path)
-                    fills.append(("call", lambda tmp, m=what: write_mesh(m, tmp)))
+                    fills.append(("call", lambda tmp, m=what, c=compression: write_mesh(m, tmp, compression=c)))
                 elif kind == "folder":
                     stage, is_stale = what
                     names = sorted(os.listdir(stage))

@@ -12,6 +12,7 @@ petsc4py, :mod:`otrbm.fields.petsc_backend`): asked for with ``method="petsc"`` 
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -31,6 +32,7 @@ COARSEST = 30_000
 #: linear-algebra backends: serial scipy/pyamg, or PETSc over MPI ranks
 BACKEND_NAMES = ("scipy", "petsc")
 _ACTIVE = ["scipy"]  # a stack: use_backend() pushes
+_SEEDED = threading.Lock()  # around code that seeds numpy's global generator
 
 
 def current_backend() -> str:
@@ -128,10 +130,16 @@ def _krylov(A: sp.csr_matrix, M, tol: float, maxiter: int, name: str) -> Solve:
 
 
 def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
+    # pyamg estimates spectral radii from a random start vector drawn from numpy's global
+    # generator; a fixed seed (global state restored afterwards) makes results bit-identical,
+    # and the lock keeps two threads' set-ups (the OT-RBM's concurrent solves) from interleaving
+    with _SEEDED:
+        return _amg_seeded(A, tol, maxiter)
+
+
+def _amg_seeded(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     import pyamg
 
-    # pyamg estimates spectral radii from a random start vector drawn from numpy's global
-    # generator; a fixed seed (global state restored afterwards) makes results bit-identical
     state = np.random.get_state()
     try:
         np.random.seed(20190101)

@@ -169,13 +169,15 @@ def read_mesh(
 
 
 def write_mesh(mesh: Mesh, path: PathLike, format: str | None = None, units: str | None = None,
-               regions=None) -> None:
+               regions=None, compression: str | None = None) -> None:
     """Write ``mesh`` (format from the extension unless ``format`` is one of :data:`FORMATS`).
 
     ``units`` is the length unit of the written coordinates (openCARP: ``"um"`` by
     default; other formats are written in mm unless told otherwise). ``regions``
     (openCARP only): the ``.elem`` region ids per region, a TOML file or dict
-    (:func:`otrbm.io.carp.carp_regions`).
+    (:func:`otrbm.io.carp.carp_regions`). ``compression`` (``.vtu`` only): ``"none"`` (the default),
+    ``"zlib"`` (half the size, 2x slower) or ``"lz4"`` (6x faster; meshio cannot read it); ``None``:
+    ``$OTRBM_VTU_COMPRESSION`` or ``"none"`` (:func:`otrbm.io.vtk.vtu_compression`).
     """
     fmt = format or detect_format(path, reading=False)
     if fmt not in FORMATS:
@@ -200,7 +202,7 @@ def write_mesh(mesh: Mesh, path: PathLike, format: str | None = None, units: str
         target = Path(path)
         if target.suffix.lower() != f".{fmt}":
             raise MeshFormatError(f"{target}: format {fmt!r} needs the extension .{fmt}")
-        return write_vtk(mesh, target)
+        return write_vtk(mesh, target, compression=compression)
     from .gmsh import write_msh
 
     return write_msh(mesh, path)

@@ -2,10 +2,10 @@
 
 A mesh is one UnstructuredGrid in the layout of ``docs/formats.md`` (:mod:`otrbm.mesh.interop`):
 tets, then the boundary triangles, then one vertex cell per point-set node; cell arrays
-``cell_kind`` and ``tag``; numeric field data. Files are written binary (``.vtu``
-zlib-compressed) and read back losslessly: points bit-exact, connectivity, tags, names, point
-sets and every data array with its dtype and shape. Boundary tags may also come from separate
-surface files (``surface=``, :mod:`otrbm.io.surface_tags`).
+``cell_kind`` and ``tag``; numeric field data. Files are written binary (``.vtu``: base64
+inline, uncompressed by default, see :data:`COMPRESSIONS`) and read back losslessly: points
+bit-exact, connectivity, tags, names, point sets and every data array with its dtype and shape.
+Boundary tags may also come from separate surface files (``surface=``, :mod:`otrbm.io.surface_tags`).
 
 Writing: VTK encodes the file in memory (:func:`encode_vtk`; its own file writer aborts the
 process when the disk fills up); Python checks the free space, writes a temporary file,
@@ -54,6 +54,30 @@ from .vtk_read import (  # noqa: F401 - re-exported
 
 PathLike = str | os.PathLike
 
+#: ``.vtu`` encodings (binary XML). ``"none"`` (the default): base64 inline, uncompressed;
+#: ``"zlib"``: base64 inline, zlib level 1; ``"lz4"``: raw appended data, LZ4-compressed.
+#: ParaView, pyvista and VTK read all three; meshio reads ``"none"`` and ``"zlib"`` but not LZ4
+#: (and it misreads the field data, where the tag names live, of raw appended files without
+#: compression: offsets collide in its appended-data rewrite, so that layout is not offered).
+#: Measured on the 81 k-node heart with its fibres, 2 cores, encoding in memory / VTK reading /
+#: size: none 0.97 s / 1.1 s / 55.6 MB; zlib 1.9 s / 1.1 s / 29.3 MB (VTK's default level 5,
+#: otrbm's earlier default: 5.7 s / 1.9 s / 28.9 MB); lz4 0.17 s / 0.06 s / 26.7 MB. The default
+#: is the fastest layout every tool reads; ``OTRBM_VTU_COMPRESSION=lz4`` is 6x faster to write and
+#: 18x faster to read where meshio is not needed, ``zlib`` halves the files for archiving.
+COMPRESSIONS = ("none", "zlib", "lz4")
+#: environment variable that sets the default of every ``.vtu`` write (e.g. ``zlib`` where meshio reads the files)
+ENV_COMPRESSION = "OTRBM_VTU_COMPRESSION"
+
+
+def vtu_compression(compression: str | None = None, source: str = "output") -> str:
+    """``compression``, or the default: ``$OTRBM_VTU_COMPRESSION`` if set, else ``"none"``; checked."""
+    chosen = compression or os.environ.get(ENV_COMPRESSION, "").strip().lower() or "none"
+    if chosen not in COMPRESSIONS:
+        where = f" (from {ENV_COMPRESSION})" if compression is None else ""
+        raise MeshFormatError(f"{source}: unknown compression {chosen!r}{where}. "
+                              f"Fix: use one of {', '.join(COMPRESSIONS)}")
+    return chosen
+
 
 def read_vtk(
     path: PathLike,
@@ -72,15 +96,16 @@ def read_vtk(
     return apply_labels(mesh, labels)
 
 
-def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True) -> None:
-    """Write ``mesh`` to ``.vtu`` (zlib-compressed XML) or legacy ``.vtk``, atomically."""
+def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str | None = None) -> None:
+    """Write ``mesh`` to ``.vtu`` (binary XML, ``compression`` one of :data:`COMPRESSIONS`, default
+    :func:`vtu_compression`) or legacy ``.vtk``, atomically."""
     path = Path(path)
     if path.suffix.lower() not in (".vtu", ".vtk"):
         raise MeshFormatError(f"{path}: write_vtk writes .vtu or .vtk, not {path.suffix!r}")
     suffix = path.suffix.lower()
     check_reserved(mesh, str(path))
     grid = to_pyvista(mesh)
-    data = encode_vtk(grid, suffix, binary=binary, source=str(path))
+    data = encode_vtk(grid, suffix, binary=binary, source=str(path), compression=compression)
     check_space(path, len(data))
     n_points, n_cells = grid.n_points, grid.n_cells
     del grid
@@ -92,11 +117,12 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True) -> None:
         write_data(tmp, data)
 
 
-def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output") -> bytes | str:
+def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output",
+               compression: str | None = None) -> bytes:
     """The file contents of a VTK data set (``.vtu``, ``.vtp`` or ``.vtk``), encoded in memory by VTK.
 
-    ``.vtu`` / ``.vtp``: binary (base64, zlib-compressed) or ASCII XML, a ``str``;
-    ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII, ``bytes``.
+    ``.vtu`` / ``.vtp``: binary XML (``compression``: one of :data:`COMPRESSIONS`), or ASCII XML;
+    ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII.
     """
     from vtkmodules.vtkIOLegacy import vtkDataSetWriter
     from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
@@ -104,9 +130,20 @@ def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output"
     suffix = suffix.lower()
     if suffix in (".vtu", ".vtp"):
         writer = vtkXMLUnstructuredGridWriter() if suffix == ".vtu" else vtkXMLPolyDataWriter()
+        compression = vtu_compression(compression, source)
         if binary:
-            writer.SetDataModeToBinary()
-            writer.SetCompressorTypeToZLib()
+            writer.SetHeaderTypeToUInt64()  # block sizes past 4 GB (tens of millions of tets)
+            if compression == "lz4":
+                writer.SetDataModeToAppended()
+                writer.EncodeAppendedDataOff()  # raw bytes, not base64
+                writer.SetCompressorTypeToLZ4()
+            else:
+                writer.SetDataModeToBinary()
+                if compression == "zlib":
+                    writer.SetCompressorTypeToZLib()
+                    writer.SetCompressionLevel(1)  # VTK's default 5: 3x slower, files 1 % smaller
+                else:
+                    writer.SetCompressorTypeToNone()
         else:
             writer.SetDataModeToAscii()
     elif suffix == ".vtk":
@@ -128,9 +165,9 @@ def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output"
         )
     data = writer.GetOutputString() if suffix != ".vtk" else writer.GetOutputStdString()
     del writer  # frees VTK's copy
+    if isinstance(data, str):  # the wrapper returns str where the bytes are valid UTF-8 (exact round trip)
+        data = data.encode("utf-8")
     if suffix == ".vtk":
-        if isinstance(data, str):  # ASCII: the wrapper returns str
-            data = data.encode("utf-8")
         title = legacy_title(0).encode()
         if data.find(title, 0, 256) >= 0:  # record the size (same width: the size does not change)
             data = data.replace(title, legacy_title(len(data)).encode(), 1)
@@ -153,7 +190,7 @@ def verify_vtk(tmp: PathLike, target: PathLike, n_points: int, n_cells: int, exp
             fh.seek(max(size - 64, 0))
             tail = fh.read()
         m = _PIECE.search(head)
-        if not head.startswith(b"<?xml") or b"</VTKFile>" not in tail:
+        if not head.startswith((b"<?xml", b"<VTKFile")) or b"</VTKFile>" not in tail:
             problem = "the XML is incomplete"
         elif tmp.suffix.lower() == ".vtu" and (not m or (int(m.group(1)), int(m.group(2))) != (n_points, n_cells)):
             problem = f"the header does not declare {n_points} points and {n_cells} cells"

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import LabelError, MeshError, fmt_mm
 from . import plausibility
-from .core import Mesh, signed_volumes
+from .core import Mesh
 from .topology import TET_EDGES, TetFaces, match_rows, tet_components
 
 #: tets whose normalised volume 6√2·V / l_rms³ (1 for a regular tet) is below this are degenerate
@@ -65,17 +65,28 @@ class CheckReport:
         return "\n".join(f"{i.severity}: {i.message}" for i in self.issues)
 
 
-def tet_quality(points: np.ndarray, tets: np.ndarray, volumes: np.ndarray | None = None) -> np.ndarray:
-    """Normalised volume 6√2·|V| / l_rms³ per tet: 1 for a regular tet, 0 for a flat one.
+_CHUNK = 16_384  # tets per chunk: the temporaries stay in cache (2–3x faster than whole-mesh arrays)
 
-    ``volumes``: the tets' signed volumes when already known (else computed).
-    """
-    e = points[tets[:, TET_EDGES[:, 1]]] - points[tets[:, TET_EDGES[:, 0]]]
-    l_rms = np.sqrt(np.einsum("ijk,ijk->i", e, e) / len(TET_EDGES))
-    vol = signed_volumes(points, tets) if volumes is None else volumes
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q = 6 * np.sqrt(2) * np.abs(vol) / l_rms**3
-    return np.nan_to_num(q, nan=0.0)
+
+def tet_measures(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed volumes det[x1-x0, x2-x0, x3-x0]/6 (mm³) and qualities (:func:`tet_quality`) per tet, in one pass."""
+    m = len(tets)
+    vol, q = np.empty(m), np.empty(m)
+    for s in range(0, m, _CHUNK):
+        t = tets[s : s + _CHUNK]
+        x0, x1, x2, x3 = (points[t[:, k]] for k in range(4))
+        a, b, c = x1 - x0, x2 - x0, x3 - x0
+        v = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+        l2 = sum(np.einsum("ij,ij->i", e, e) for e in (a, b, c, x2 - x1, x3 - x1, x3 - x2)) / len(TET_EDGES)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            q[s : s + _CHUNK] = np.nan_to_num(6 * np.sqrt(2) * np.abs(v) / l2**1.5, nan=0.0)
+        vol[s : s + _CHUNK] = v
+    return vol, q
+
+
+def tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Normalised volume 6√2·|V| / l_rms³ per tet: 1 for a regular tet, 0 for a flat one."""
+    return tet_measures(points, tets)[1]
 
 
 def check_mesh(mesh: Mesh, required_tags: tuple[str, ...] | list[str] = (),
@@ -129,8 +140,7 @@ def _check_tets(mesh: Mesh, rep: CheckReport, fix_orientation: bool) -> tuple[Me
     """Degenerate and inverted tets; returns the mesh with inverted tets re-oriented when ``fix_orientation``
     and the myocardial volume (mm³)."""
     p, t = mesh.points, mesh.tets
-    vol = signed_volumes(p, t)
-    q = tet_quality(p, t, vol)
+    vol, q = tet_measures(p, t)
     st = np.sort(t, axis=1)
     repeated = (st[:, 1:] == st[:, :-1]).any(axis=1)
     degenerate = (q < DEGENERATE_QUALITY) | repeated
@@ -252,11 +262,17 @@ def _duplicate_groups(points: np.ndarray, rel_tol: float = 1e-9) -> np.ndarray:
     """Pairs (first, duplicate) of nodes with coordinates equal within ``rel_tol`` × bbox diagonal."""
     diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) or 1.0
     q = np.round((points - points.min(axis=0)) / (rel_tol * diag)).astype(np.int64)
-    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
-    rep = first[inv]
-    dup = np.flatnonzero(rep != np.arange(len(points)))
-    return np.stack([rep[dup], dup], axis=1)
+    order = np.lexsort(q.T[::-1])  # stable: equal rows keep ascending node order (4x faster than unique(axis=0))
+    qs = q[order]
+    same = np.flatnonzero((qs[1:] == qs[:-1]).all(axis=1)) + 1  # sorted positions equal to their predecessor
+    if len(same) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    start = np.ones(len(q), dtype=bool)
+    start[same] = False
+    first = order[np.flatnonzero(start)][np.cumsum(start)[same] - 1]  # the group's lowest node
+    dup = order[same]
+    by_node = np.argsort(dup)
+    return np.stack([first[by_node], dup[by_node]], axis=1)
 
 
 def clean_mesh(mesh: Mesh) -> tuple[Mesh, dict[str, int]]:

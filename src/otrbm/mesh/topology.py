@@ -132,35 +132,65 @@ def find_faces(tets: np.ndarray, faces: np.ndarray, n_points: int) -> np.ndarray
     return np.where(hit >= 0, hit // 4, -1)
 
 
+def tet_face_keys(tets: np.ndarray, n: int) -> np.ndarray | None:
+    """(4·M,) int64 keys of the faces of :func:`all_tet_faces` (order-independent), or None where
+    ``n³`` would overflow. Each tet is sorted once (not each of its four faces)."""
+    if float(n) ** 3 >= 2**62:
+        return None
+    perm = np.argsort(tets, axis=1)
+    s = np.take_along_axis(tets, perm, axis=1).astype(np.int64)
+    keys = np.empty((len(tets), 4), dtype=np.int64)
+    for j in range(4):  # the face without the j-th smallest node is opposite the local vertex perm[:, j]
+        a, b, c = (s[:, k] for k in range(4) if k != j)
+        np.put_along_axis(keys, perm[:, j : j + 1], ((a * n + b) * n + c)[:, None], axis=1)
+    return keys.reshape(-1)
+
+
 class TetFaces:
-    """The 4·M faces of ``tets`` sorted once by key, for several lookups (one sort instead of one per query).
+    """The 4·M faces of ``tets`` keyed and sorted once, for several lookups.
 
     :meth:`find` is :func:`find_faces`, :meth:`boundary` is :func:`boundary_faces`, with the same results.
+    Only the keys are sorted (a value sort, 5–8x cheaper than the arg-sort of the keys); the faces a
+    query needs are then found by binary search of each key in the (small) query table.
     """
 
     def __init__(self, tets: np.ndarray, n_points: int):
         self.n = int(n_points)
         self.faces = all_tet_faces(tets).reshape(-1, 3)
-        keys = row_keys(self.faces, self.n)
-        self.order = np.argsort(keys, kind="stable")
-        self.keys = keys[self.order]
+        keys = tet_face_keys(tets, self.n)
+        self.keys = row_keys(self.faces, self.n) if keys is None else keys
+        self.sorted = np.sort(self.keys)
+
+    def _first_face(self, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For sorted unique ``table`` keys: ``(keys found, lowest face index with that key)``."""
+        pos = np.minimum(np.searchsorted(table, self.keys), len(table) - 1)
+        hit = np.flatnonzero(table[pos] == self.keys)  # ascending face indices
+        found, first = np.unique(self.keys[hit], return_index=True)
+        return found, hit[first]
 
     def find(self, faces: np.ndarray) -> np.ndarray:
-        """Index of a tetrahedron containing each of ``faces``, or -1 where none does."""
-        if len(faces) == 0:
-            return np.zeros(0, dtype=np.int64)
+        """Index of a tetrahedron containing each of ``faces``, or -1 where none does (the lowest such tet)."""
+        if len(faces) == 0 or len(self.keys) == 0:
+            return np.full(len(faces), -1, dtype=np.int64)
         q = row_keys(faces, self.n)
-        pos = np.minimum(np.searchsorted(self.keys, q), len(self.keys) - 1)
-        return np.where(self.keys[pos] == q, self.order[pos] // 4, -1)
+        found, face = self._first_face(np.unique(q))
+        if len(found) == 0:
+            return np.full(len(faces), -1, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(found, q), len(found) - 1)
+        return np.where(found[pos] == q, face[pos] // 4, -1)
 
     def boundary(self) -> tuple[np.ndarray, np.ndarray]:
         """``(faces, owner)`` of the faces that belong to exactly one tetrahedron (as :func:`boundary_faces`)."""
-        k = self.keys
+        k = self.sorted
         new = np.ones(len(k), dtype=bool)
         new[1:] = k[1:] != k[:-1]
         start = np.flatnonzero(new)
         counts = np.diff(np.append(start, len(k)))
-        sel = np.sort(self.order[start[counts == 1]])
+        single = k[start[counts == 1]]
+        if len(single) == 0:
+            return self.faces[:0], np.zeros(0, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(single, self.keys), len(single) - 1)
+        sel = np.flatnonzero(single[pos] == self.keys)
         return self.faces[sel], sel // 4
 
 

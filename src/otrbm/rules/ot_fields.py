@@ -23,11 +23,14 @@ study) costs one set of solves.
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
 from ..errors import LabelError
 from ..fields.gradients import GradientOperator
@@ -185,47 +188,76 @@ def _dirichlet_sets(mesh: Mesh, v: int, domain: np.ndarray) -> tuple[np.ndarray,
     return out[0], out[1], out[2]
 
 
-def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, K_all, tet_ventricle: np.ndarray,
-                  node_v: np.ndarray, interface_nodes: np.ndarray, log: list, timings: dict) -> dict:
-    """Step 2: per ventricle (zero flux across the interface) w, Ψ_basal, Ψ_OT and ∇Ψ (Eq. 1)."""
+def _ventricle(mesh: Mesh, p: FiberParams, grads: GradientOperator, op: LaplaceOperator, v: int,
+               mask: np.ndarray, log: list) -> tuple:
+    """One ventricle's w (clipped), Ψ_basal, Ψ_OT, Ψ and nodal ∇Ψ (Eq. 1) on its operator ``op``."""
+    t = time.perf_counter()
+    domain = np.zeros(mesh.n_points, dtype=bool)
+    domain[op.domain_nodes] = True
+    apex, inflow, outflow = _dirichlet_sets(mesh, v, domain)
+    name = _NAMES[v].lower()
+    w_c = np.clip(solve_logged(op, [(apex, 1.0), (inflow, 1.0), (outflow, 0.0)], f"w_{name}", log), 0.0, 1.0)
+    if p.longitudinal.mode == "paper":
+        basal = solve_logged(op, [(apex, 0.0), (inflow, 1.0)], f"psi_basal_{name}", log)
+        ot = solve_logged(op, [(apex, 0.0), (outflow, 1.0)], f"psi_ot_{name}", log)
+        both = grads.average(np.hstack([grads.cell(basal), grads.cell(ot)]), mask)  # one pass for the two
+        g = w_c[:, None] * both[:, :3] + (1 - w_c[:, None]) * both[:, 3:]
+        combined = w_c * basal + (1 - w_c) * ot
+    else:
+        combined = solve_logged(op, [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)], f"psi_{name}", log)
+        basal = ot = combined
+        g = grads.nodal(combined, mask)
+    op.release()
+    return w_c, basal, ot, combined, g, time.perf_counter() - t
+
+
+def _concurrently(tasks: list, parallel: bool) -> list:
+    """Results of the zero-argument callables ``tasks``, on two threads when ``parallel`` (in order)."""
+    if not parallel:
+        return [task() for task in tasks]
+    # BLAS limited to one thread here, once for both threads: the solvers' own per-solve limits would
+    # otherwise save and restore each other's setting (BLAS threads change the rounding of CG's dots)
+    with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(2, thread_name_prefix="otrbm-fields") as pool:
+        return [f.result() for f in [pool.submit(task) for task in tasks]]
+
+
+def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: LaplaceOperator,
+                  tet_ventricle: np.ndarray, node_v: np.ndarray, interface_nodes: np.ndarray, sigma_task,
+                  log: list, timings: dict) -> tuple[dict, np.ndarray]:
+    """Step 2 per ventricle (zero flux across the interface), and ``sigma_task`` (step 3) beside it.
+
+    The two ventricles' solves and σ are independent: with two or more cores (and the serial
+    backend) they run on two threads (scipy's and pyamg's kernels release the GIL); the results
+    are the same bit for bit as one after the other.
+    """
     pts, tets, n = mesh.points, mesh.tets, mesh.n_points
     tol, method = p.solver.tol, p.solver.method
     shared = (grads.G, grads.volumes)
+    masks = [tet_ventricle == v for v in (LV, RV)]
+    lv_op = LaplaceOperator(pts, tets, tet_mask=masks[LV], solver=method, tol=tol, gradients=shared)
+    # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
+    rv_op = LaplaceOperator(pts, tets, tet_mask=masks[RV], solver=method, tol=tol, gradients=shared,
+                            matrix=(op_all.K - lv_op.K).tocsr())
+    logs: list[list] = [[], [], []]
+    tasks = [lambda v=v, o=o: _ventricle(mesh, p, grads, o, v, masks[v], logs[v])
+             for v, o in ((LV, lv_op), (RV, rv_op))]
+    parallel = (os.cpu_count() or 1) > 1 and "petsc" not in (lv_op.backend, op_all.backend)
+    *per_v, (sigma, sigma_s) = _concurrently([*tasks, lambda: sigma_task(logs[2])], parallel)
+    for part in logs:
+        log.extend(part)
     psi_basal, psi_ot, psi, w = (np.zeros(n) for _ in range(4))
     grad_psi = np.zeros((n, 3))
     i_grad = np.zeros((2, len(interface_nodes), 3))
     i_w = np.zeros((2, len(interface_nodes)))
-    lv_matrix = None
-    for v in (LV, RV):
-        t = time.perf_counter()
-        mask = tet_ventricle == v
-        # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
-        rest = None if lv_matrix is None else (K_all - lv_matrix).tocsr()
-        op = LaplaceOperator(pts, tets, tet_mask=mask, solver=method, tol=tol, gradients=shared, matrix=rest)
-        lv_matrix = op.K if v == LV else None
-        domain = np.zeros(n, dtype=bool)
-        domain[op.domain_nodes] = True
-        apex, inflow, outflow = _dirichlet_sets(mesh, v, domain)
-        name = _NAMES[v].lower()
-        w_v = solve_logged(op, [(apex, 1.0), (inflow, 1.0), (outflow, 0.0)], f"w_{name}", log)
-        w_c = np.clip(w_v, 0.0, 1.0)
-        if p.longitudinal.mode == "paper":
-            basal = solve_logged(op, [(apex, 0.0), (inflow, 1.0)], f"psi_basal_{name}", log)
-            ot = solve_logged(op, [(apex, 0.0), (outflow, 1.0)], f"psi_ot_{name}", log)
-            g = w_c[:, None] * grads.nodal(basal, mask) + (1 - w_c[:, None]) * grads.nodal(ot, mask)
-            combined = w_c * basal + (1 - w_c) * ot
-        else:
-            combined = solve_logged(op, [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)], f"psi_{name}", log)
-            basal = ot = combined
-            g = grads.nodal(combined, mask)
+    for v, (w_c, basal, ot, combined, g, seconds) in zip((LV, RV), per_v):
         own = node_v == v
         psi_basal[own], psi_ot[own], psi[own], w[own] = basal[own], ot[own], combined[own], w_c[own]
         grad_psi[own] = g[own]
         i_grad[v], i_w[v] = g[interface_nodes], w_c[interface_nodes]
-        op.release()
-        timings[f"fields_{name}"] = time.perf_counter() - t
+        timings[f"fields_{_NAMES[v].lower()}"] = seconds
+    timings["sigma"] = sigma_s
     return {"psi_basal": psi_basal, "psi_ot": psi_ot, "psi": psi, "w": w, "grad_psi": grad_psi, "i_grad": i_grad,
-            "i_w": i_w}
+            "i_w": i_w}, sigma
 
 
 def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
@@ -268,14 +300,22 @@ def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
     interface_nodes = np.unique(interface_faces)
     timings["ventricles"] = time.perf_counter() - t
 
-    lon = _longitudinal(mesh, p, grads, op_all.K, tet_ventricle, node_v, interface_nodes, log, timings)
+    endo = [(mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)]
+
+    def sigma_task(sigma_log: list) -> tuple[np.ndarray, float]:
+        t0 = time.perf_counter()
+        sigma = np.clip(solve_logged(op_all, [(interface_nodes, 1.0), *endo], "sigma", sigma_log), 0.0, 1.0)
+        op_all.release()
+        return sigma, time.perf_counter() - t0
 
     t = time.perf_counter()
-    endo = [(mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)]
-    sigma = np.clip(solve_logged(op_all, [(interface_nodes, 1.0), *endo], "sigma", log), 0.0, 1.0)
+    lon, sigma = _longitudinal(mesh, p, grads, op_all, tet_ventricle, node_v, interface_nodes, sigma_task, log,
+                               timings)
+    timings["longitudinal_and_sigma"] = time.perf_counter() - t
+    t = time.perf_counter()
     grad_phi = grads.nodal(phi)
     edges = edge_graph(op_all.K, pts)
-    timings["sigma"] = time.perf_counter() - t
+    timings["gradients"] = time.perf_counter() - t
     return OTFields(
         phi=phi, ventricle=node_v, tet_ventricle=tet_ventricle, interface_faces=interface_faces,
         interface_nodes=interface_nodes, psi_basal=lon["psi_basal"], psi_ot=lon["psi_ot"], psi=lon["psi"],
