@@ -10,8 +10,14 @@ Cases (meshes are built once and cached in ``benchmarks/.cache``; building is no
 Each case runs in its own process so its peak memory (max RSS, MB) is its own; ``first_call_s``
 includes one-off lazy imports. Below 300 k nodes three more (warm) calls follow: ``total_s`` is
 their median and ``warm_runs_s`` lists them (the machine's run-to-run noise is about ±10 %); above,
-``total_s`` is the first call. Writes ``benchmarks/results/fibers.json``. Targets (2 cores):
-≤ 3 s at 80 k nodes, ≤ 90 s and ≤ 4 GB at 1 M.
+``total_s`` is the first call. Each case also times, in the same process, one AMG-CG Laplace solve on
+the same mesh (Φ's Dirichlet problem; assembly, set-up and solve, tol 1e-8, median of 3):
+``ratio_to_one_laplace`` = ``total_s`` / that (issue 15's target ≤ 2.2). Below 300 k nodes the CLI
+is timed end to end (``otrbm fibers IN -o OUT -q``, process start to exit, median of 3) with the
+input and output ``.vtu`` in each encoding (``OTRBM_VTU_COMPRESSION``): ``cli_s`` and
+``cli_ratio`` = ``cli_s`` / ``total_s`` (target ≤ 1.3); and ``otrbm --help`` (median of 5).
+Writes ``benchmarks/results/fibers.json`` and ``.md``. Targets (2 cores): ≤ 3 s at 80 k nodes,
+≤ 90 s and ≤ 4 GB at 1 M.
 
     python benchmarks/fibers.py [--cases heart-1.0mm,patient-1.0mm]
 """
@@ -85,8 +91,10 @@ def run_case(case: str) -> dict:
             warm.append(time.perf_counter() - t)
     total = float(np.median(warm)) if warm else first
     unit = float(np.abs(np.linalg.norm(r.fiber, axis=1) - 1).max())
+    one = one_laplace_s(mesh)
     return {
         "case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total, "first_call_s": first,
+        "one_laplace_s": one, "ratio_to_one_laplace": total / one,
         "warm_runs_s": warm,
         "phases_s": {k: v for k, v in r.timings.items() if k != "total"},
         "solves": r.solves, "repaired": r.repaired,
@@ -94,6 +102,72 @@ def run_case(case: str) -> dict:
         "rss_after_reading_mesh_mb": rss_before,
         "max_unit_error": unit, "finite": bool(np.isfinite(r.fiber).all()),
     }
+
+
+def one_laplace_s(mesh, repeats: int = 3) -> float:
+    """Median wall time of one AMG-CG Laplace solve (Φ's Dirichlet sets) from assembly to solution."""
+    import numpy as np
+
+    from otrbm.fields.laplace import LaplaceOperator
+
+    dirichlet = [(mesh.nodes("epi"), 0.0), (mesh.nodes("lv_endo"), -2.0), (mesh.nodes("rv_endo"), 1.0)]
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        LaplaceOperator(mesh.points, mesh.tets, solver="amg", tol=1e-8).solve(dirichlet)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
+    """``otrbm fibers`` end to end per ``.vtu`` encoding (input written in it; median wall of ``repeats``)."""
+    import os
+    import statistics
+    import tempfile
+
+    from otrbm.io import read_mesh, write_mesh
+
+    exe = Path(sys.executable).with_name("otrbm")
+    mesh = read_mesh(CACHE / f"{case}.vtu")
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for enc in encodings:
+            src = Path(tmp) / f"in-{enc}.vtu"
+            write_mesh(mesh, src, compression=enc)
+            env = dict(os.environ, OTRBM_VTU_COMPRESSION=enc)
+            runs = []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                subprocess.run([str(exe), "fibers", str(src), "-o", str(Path(tmp) / "out.vtu"), "-q"], check=True,
+                               env=env)
+                runs.append(time.perf_counter() - t)
+            out[enc] = {"median_s": statistics.median(runs), "runs_s": runs, "input_mb": src.stat().st_size / 1e6}
+        helps = []
+        for _ in range(5):
+            t = time.perf_counter()
+            subprocess.run([str(exe), "--help"], check=True, capture_output=True)
+            helps.append(time.perf_counter() - t)
+    return {"encodings": out, "help_s": statistics.median(helps)}
+
+
+def markdown(report: dict) -> str:
+    """The results as a markdown table."""
+    rows = ["# OT-RBM speed (benchmarks/fibers.py)", "", f"{report['date']}; load average at start "
+            f"{report.get('load_average')}; 2 cores. Ratios are of times measured in the same run.", "",
+            "| case | nodes | OT-RBM s | one Laplace s | ratio (target ≤ 2.2) | CLI s (none / lz4) | "
+            "CLI ratio (target ≤ 1.3) | --help s | peak MB |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c in report["cases"]:
+        if "total_s" not in c:
+            rows.append(f"| {c['case']} | {c.get('skipped') or 'failed'} |||||||| ")
+            continue
+        cli = c.get("cli", {}).get("encodings", {})
+        cli_s = " / ".join(f"{cli[e]['median_s']:.2f}" for e in cli) or "-"
+        ratio = " / ".join(f"{cli[e]['median_s'] / c['total_s']:.2f}" for e in cli) or "-"
+        help_s = f"{c['cli']['help_s']:.2f}" if "cli" in c else "-"
+        rows.append(f"| {c['case']} | {c['nodes']} | {c['total_s']:.2f} | {c['one_laplace_s']:.2f} | "
+                    f"{c['ratio_to_one_laplace']:.2f} | {cli_s} | {ratio} | {help_s} | {c['peak_rss_mb']:.0f} |")
+    return "\n".join(rows) + "\n"
 
 
 def main() -> None:
@@ -105,6 +179,7 @@ def main() -> None:
         print(json.dumps(run_case(args.case)))
         return
     out = []
+    load = list(__import__("os").getloadavg())
     for case in args.cases.split(","):
         if case.startswith("patient-") and not DATA.exists():
             out.append({"case": case, "skipped": f"no data at {DATA}"})
@@ -115,14 +190,17 @@ def main() -> None:
             out.append({"case": case, "error": proc.stderr[-3000:]})
         else:
             out.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            if out[-1]["nodes"] < 300_000:
+                out[-1]["cli"] = cli_times(case)
         print(json.dumps(out[-1])[:400], file=sys.stderr)
     report = {
         "benchmark": "fibers (OT-RBM, all phases)",
         "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count()},
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"), "cases": out,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"), "load_average": load, "cases": out,
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "fibers.json").write_text(json.dumps(report, indent=2))
+    (RESULTS / "fibers.md").write_text(markdown(report))
     print(json.dumps(report, indent=2))
 
 

@@ -276,6 +276,7 @@ def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
     p = params or FiberParams()
     timings: dict[str, float] = {}
     log: list[dict] = []
+    start = time.perf_counter()
     check_labels(mesh)
     pts, tets = mesh.points, mesh.tets
     tol, method = p.solver.tol, p.solver.method
@@ -316,6 +317,7 @@ def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
     grad_phi = grads.nodal(phi)
     edges = edge_graph(op_all.K, pts)
     timings["gradients"] = time.perf_counter() - t
+    timings["fields"] = time.perf_counter() - start  # wall time: fields_lv, fields_rv and sigma overlap
     return OTFields(
         phi=phi, ventricle=node_v, tet_ventricle=tet_ventricle, interface_faces=interface_faces,
         interface_nodes=interface_nodes, psi_basal=lon["psi_basal"], psi_ot=lon["psi_ot"], psi=lon["psi"],

@@ -168,7 +168,8 @@ def fibers_from_fields(fields: OTFields, params: FiberParams | None = None) -> F
     region[(f.sigma >= thr.septum_sigma_threshold)] = 4
     region[(f.w < thr.ot_w_threshold) & (node_v == LV)] = 2
     region[(f.w < thr.ot_w_threshold) & (node_v == RV)] = 3
-    timings["total"] = sum(f.timings.values()) + time.perf_counter() - t0
+    # the fields' phases overlap (threads): their wall time is ``fields``, not the sum of the phases
+    timings["total"] = f.timings.get("fields", 0.0) + time.perf_counter() - t0
     return FiberResult(
         fiber=fiber, sheet=sheet, normal=normal, alpha=alpha, beta=beta, phi=phi, depth=depth, w=f.w,
         sigma=f.sigma, psi_basal=f.psi_basal, psi_ot=f.psi_ot, psi=f.psi, ventricle=node_v, region=region,
