@@ -289,3 +289,30 @@ def test_cli_segment_to_mesh(cli_mesh):
     with pytest.raises(MeshFormatError, match="no voxel geometry"):  # a bare .npy without --affine
         _cli(cmd_segment_to_mesh, ["segment-to-mesh", str(d / "seg.npy"), "-o", str(d / "other.vtu")])
     assert not (d / "heart.xyz").exists() and not (d / "other.vtu").exists()
+
+
+@pytest.mark.parametrize("thick, step", [(1.0, 1), (2.0, 2)])
+def test_thin_tilted_wall_keeps_its_thickness(thick, step):
+    # a spherical shell `thick` voxels thick on a tilted grid, marching-cubed on every `step`-th voxel (the
+    # RVOT of the biv-me hearts: a 1.0-1.4 mm wall, 1 voxel at 1.2 mm, 2 at 0.5 mm with step 2-3). Its voxels
+    # join only across voxel edges/corners in places; marching cubes made those necks ~0.05 voxel thick, and
+    # gmsh's remesh at 1.5 mm then crossed the wall (HXT failed). Made well-composed first: > 0.3 voxel thick.
+    import scipy.ndimage as ndi
+
+    from otrbm.meshing.image_surface import face_neighbours, iso_surface
+    from otrbm.meshing.sizing import face_thickness
+    from otrbm.meshing.surface import orient_components, self_intersections
+
+    g = np.stack(np.meshgrid(*[np.arange(40.0)] * 3, indexing="ij"), axis=-1) - 19.5
+    rot = np.linalg.qr(np.array([[1.0, 0.3, -0.5], [0.2, 1.0, 0.4], [-0.3, 0.1, 1.0]]))[0]
+    x = g @ rot.T * np.array([1.0, 1.1, 0.9])
+    r = np.linalg.norm(x, axis=-1)
+    mask = (r >= 13.0) & (r < 13.0 + thick) & (x[..., 2] < 6.0)  # a cup: one surface, inside and out
+    verts, faces, dropped = iso_surface(np.pad(ndi.gaussian_filter(mask.astype(np.float32), 0.6), 1), 0.5, step)
+    assert dropped == 0  # the wall did not fall apart
+    face_neighbours(faces, len(verts))  # closed manifold
+    tri, _, _ = orient_components(verts, faces, False)
+    wall = face_thickness(verts, tri)
+    assert len(faces) > 1000 and np.isfinite(wall).mean() > 0.95
+    assert wall[np.isfinite(wall)].min() > 0.3
+    assert len(self_intersections(verts, tri)) == 0

@@ -31,15 +31,78 @@ def _skimage_measure():
     return measure
 
 
+#: marching-cubes grid voxels set inside (by the repair) or left inside get at least 0.5 + this, outside ones
+#: at most 0.5 - this, so that the 0.5 level follows the repaired mask (a one-voxel wall stays ~1 voxel thick)
+CLAMP = 0.25
+#: passes of the critical-configuration repair (each one only adds voxels; it stops when none is left)
+REPAIR_PASSES = 20
+
+
+def _critical(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inside voxels to add so that no 2×2 face or 2×2×2 cube of ``m`` is critical: ``(add mask, count)``.
+
+    Critical (not well-composed): a face whose only inside voxels are a diagonal pair (or only outside
+    ones, the complement), or a cube with just two opposite corners inside (or outside). Marching cubes
+    joins such voxels by a pinched neck of near-zero thickness (a one-voxel wall on a tilted grid), which a
+    remesher cannot follow. The lower-index outside voxel of each critical configuration is added.
+    """
+    add = np.zeros_like(m)
+    n = 0
+    for ax in ((0, 1), (0, 2), (1, 2)):  # 2×2 faces: a=(0,0), b=(1,0), c=(0,1), d=(1,1)
+        def sl(i, j, ax=ax):
+            out = [slice(None)] * 3
+            out[ax[0]] = slice(i, m.shape[ax[0]] - 1 + i)
+            out[ax[1]] = slice(j, m.shape[ax[1]] - 1 + j)
+            return tuple(out)
+        a, b, c, d = m[sl(0, 0)], m[sl(1, 0)], m[sl(0, 1)], m[sl(1, 1)]
+        crit = (a == d) & (b == c) & (a != b)
+        n += int(crit.sum())
+        add[sl(0, 0)] |= crit & ~a  # the diagonal that is outside: its first voxel goes inside
+        add[sl(1, 0)] |= crit & ~b
+    corners = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+
+    def at(q):
+        return tuple(slice(q[x], m.shape[x] - 1 + q[x]) for x in range(3))
+
+    cube = {q: m[at(q)] for q in corners}
+    count = sum(cube[q].astype(np.int8) for q in corners)
+    for q in corners[:4]:  # the four body diagonals q <-> 1 - q
+        r = tuple(1 - x for x in q)
+        inside = cube[q] & cube[r] & (count == 2)  # two opposite corners inside: add a neighbour of q
+        outside = ~cube[q] & ~cube[r] & (count == 6)  # two opposite corners outside: fill q
+        n += int(inside.sum() + outside.sum())
+        add[at((1 - q[0], q[1], q[2]))] |= inside
+        add[at(q)] |= outside
+    return add & ~m, n
+
+
+def well_composed(field: np.ndarray, level: float = 0.5) -> tuple[np.ndarray, int]:
+    """``field`` with the voxels of its ``level`` mask that are critical repaired and the rest clamped
+    (:data:`CLAMP`) to the repaired mask: ``(field, voxels added)``. See :func:`_critical`."""
+    m = field > level
+    m0 = m.copy()
+    for _ in range(REPAIR_PASSES):
+        add, n = _critical(m)
+        if not add.any():
+            break
+        m |= add
+    out = np.where(m, np.maximum(field, level + CLAMP), np.minimum(field, level - CLAMP))
+    return out.astype(field.dtype), int((m & ~m0).sum())
+
+
 def iso_surface(field: np.ndarray, level: float = 0.5, step: int = 1) -> tuple[np.ndarray, np.ndarray, int]:
-    """Marching cubes of ``field`` at ``level``: ``(vertices in index coords, triangles, pieces dropped)``.
+    """Marching cubes of ``field`` at ``level`` on every ``step``-th voxel, made well-composed first
+    (:func:`well_composed`): ``(vertices in index coords, triangles, pieces dropped)``.
 
     Only the largest connected piece is kept (small pieces are segmentation noise).
     """
     measure = _skimage_measure()
     if not (field.max() > level > field.min()):
         raise MeshError("the myocardium mask gives no surface. Fix: check the myocardium labels")
-    verts, faces, _, _ = measure.marching_cubes(field, level=level, step_size=int(step), allow_degenerate=False)
+    s = int(step)
+    coarse, _ = well_composed(np.ascontiguousarray(field[::s, ::s, ::s]), level)
+    verts, faces, _, _ = measure.marching_cubes(coarse, level=level, allow_degenerate=False)
+    verts = verts * s
     faces = faces.astype(np.int64)
     n = len(verts)
     e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
