@@ -21,9 +21,9 @@ Writes ``benchmarks/results/pacemap.json`` and ``.md``. Nothing is tuned per hea
 
     python benchmarks/pacemap.py [--patients 20] [--mono-patients 20] [--workers 2] [--skip-timing]
 
-The full protocol of issue 14 is ``--patients 20 --mono-patients 20`` (three hearts); on the
-shared 2-core machine the monodomain patients (~20 s each at 2 mm) do not fit in 10 minutes, so
-the committed result states the reduced configuration it was run with (``config`` in the JSON).
+The full protocol of issue 14 is ``--patients 20 --mono-patients 20`` (three hearts; about 40 min on
+2 cores, most of it the 60 monodomain patients); the committed result is that run, and ``config`` in
+the JSON states the configuration any run used.
 """
 
 from __future__ import annotations
