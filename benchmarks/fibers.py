@@ -73,27 +73,30 @@ def mesh_for(case: str):
     return read_mesh(path)
 
 
-def run_case(case: str) -> dict:
+def run_case(case: str, threads: int = 2) -> dict:
     import numpy as np
 
-    from otrbm.rules import compute_fibers
+    from otrbm.rules import FiberParams, compute_fibers
+    from otrbm.rules.params import SolverParams
 
     mesh = mesh_for(case)
+    params = FiberParams(solver=SolverParams(threads=threads))
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t = time.perf_counter()
-    r = compute_fibers(mesh)
+    r = compute_fibers(mesh, params)
     first = time.perf_counter() - t  # includes one-off lazy imports (pyamg, csgraph)
     warm = []
     if mesh.n_points < 300_000:  # warm calls: the steady-state cost
         for _ in range(3):
             t = time.perf_counter()
-            r = compute_fibers(mesh)
+            r = compute_fibers(mesh, params)
             warm.append(time.perf_counter() - t)
     total = float(np.median(warm)) if warm else first
     unit = float(np.abs(np.linalg.norm(r.fiber, axis=1) - 1).max())
     one = one_laplace_s(mesh)
     return {
-        "case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total, "first_call_s": first,
+        "case": case, "threads": threads, "nodes": mesh.n_points, "tets": mesh.n_tets, "total_s": total,
+        "first_call_s": first,
         "one_laplace_s": one, "ratio_to_one_laplace": total / one,
         "warm_runs_s": warm,
         "phases_s": {k: v for k, v in r.timings.items() if k != "total"},
@@ -174,9 +177,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--case", help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=2, help="solver.threads (1: serial; results go to "
+                    "fibers-threads1.json / .md)")
+    ap.add_argument("--no-cli", action="store_true", help="skip the command-line timings")
     args = ap.parse_args()
     if args.case:
-        print(json.dumps(run_case(args.case)))
+        print(json.dumps(run_case(args.case, args.threads)))
         return
     out = []
     load = list(__import__("os").getloadavg())
@@ -185,12 +191,13 @@ def main() -> None:
             out.append({"case": case, "skipped": f"no data at {DATA}"})
             continue
         mesh_for(case)  # build outside the timed process
-        proc = subprocess.run([sys.executable, __file__, "--case", case], capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, __file__, "--case", case, "--threads", str(args.threads)],
+                              capture_output=True, text=True)
         if proc.returncode:
             out.append({"case": case, "error": proc.stderr[-3000:]})
         else:
             out.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-            if out[-1]["nodes"] < 300_000:
+            if out[-1]["nodes"] < 300_000 and not args.no_cli:
                 out[-1]["cli"] = cli_times(case)
         print(json.dumps(out[-1])[:400], file=sys.stderr)
     report = {
@@ -199,8 +206,9 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M:%S"), "load_average": load, "cases": out,
     }
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "fibers.json").write_text(json.dumps(report, indent=2))
-    (RESULTS / "fibers.md").write_text(markdown(report))
+    stem = "fibers" if args.threads == 2 else f"fibers-threads{args.threads}"
+    (RESULTS / f"{stem}.json").write_text(json.dumps(report, indent=2))
+    (RESULTS / f"{stem}.md").write_text(markdown(report))
     print(json.dumps(report, indent=2))
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -43,6 +45,25 @@ def test_outputs_are_finite_unit_and_orthonormal(heart, result):
 def test_results_are_identical_run_to_run(heart, result):
     again = compute_fibers(heart)
     assert np.array_equal(again.fiber, result.fiber) and np.array_equal(again.sheet, result.sheet)
+
+
+def test_one_thread_gives_the_same_fields_bit_for_bit(heart, result):
+    from otrbm.errors import ParameterError
+    from otrbm.rules.params import SolverParams
+
+    serial = compute_fibers(heart, FiberParams(solver=SolverParams(threads=1)))
+    for name, a in result.point_data().items():  # the two threads change nothing, not even the last bit
+        assert np.array_equal(getattr(serial, name), a), name
+    assert [s["field"] for s in serial.solves] == [s["field"] for s in result.solves]
+    t0 = time.perf_counter()
+    threaded = compute_fibers(heart)
+    wall = time.perf_counter() - t0
+    overlapping = threaded.timings["fields_lv"] + threaded.timings["fields_rv"] + threaded.timings["sigma"]
+    assert threaded.timings["total"] <= wall  # the overlapping phases are not summed into the total
+    assert threaded.timings["fields"] >= threaded.timings["longitudinal_and_sigma"] and overlapping > 0
+    for bad in (0, 3, 1.5, True):
+        with pytest.raises(ParameterError, match="solver.threads"):
+            SolverParams(threads=bad)
 
 
 def test_transmural_field_splits_ventricles_two_thirds_septum(heart, result):

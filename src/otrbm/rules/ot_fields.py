@@ -200,8 +200,7 @@ def _ventricle(mesh: Mesh, p: FiberParams, grads: GradientOperator, op: LaplaceO
     if p.longitudinal.mode == "paper":
         basal = solve_logged(op, [(apex, 0.0), (inflow, 1.0)], f"psi_basal_{name}", log)
         ot = solve_logged(op, [(apex, 0.0), (outflow, 1.0)], f"psi_ot_{name}", log)
-        both = grads.average(np.hstack([grads.cell(basal), grads.cell(ot)]), mask)  # one pass for the two
-        g = w_c[:, None] * both[:, :3] + (1 - w_c[:, None]) * both[:, 3:]
+        g = w_c[:, None] * grads.nodal(basal, mask) + (1 - w_c[:, None]) * grads.nodal(ot, mask)
         combined = w_c * basal + (1 - w_c) * ot
     else:
         combined = solve_logged(op, [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)], f"psi_{name}", log)
@@ -226,9 +225,9 @@ def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: L
                   log: list, timings: dict) -> tuple[dict, np.ndarray]:
     """Step 2 per ventricle (zero flux across the interface), and ``sigma_task`` (step 3) beside it.
 
-    The two ventricles' solves and σ are independent: with two or more cores (and the serial
-    backend) they run on two threads (scipy's and pyamg's kernels release the GIL); the results
-    are the same bit for bit as one after the other.
+    The two ventricles' solves and σ are independent: with ``solver.threads = 2`` (the default), two
+    or more cores and the serial backend they run on two threads (scipy's and pyamg's kernels release
+    the GIL); the results are the same bit for bit as one after the other.
     """
     pts, tets, n = mesh.points, mesh.tets, mesh.n_points
     tol, method = p.solver.tol, p.solver.method
@@ -241,7 +240,8 @@ def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: L
     logs: list[list] = [[], [], []]
     tasks = [lambda v=v, o=o: _ventricle(mesh, p, grads, o, v, masks[v], logs[v])
              for v, o in ((LV, lv_op), (RV, rv_op))]
-    parallel = (os.cpu_count() or 1) > 1 and "petsc" not in (lv_op.backend, op_all.backend)
+    threads = min(p.solver.threads, os.cpu_count() or 1)
+    parallel = threads > 1 and "petsc" not in (lv_op.backend, op_all.backend)
     *per_v, (sigma, sigma_s) = _concurrently([*tasks, lambda: sigma_task(logs[2])], parallel)
     for part in logs:
         log.extend(part)

@@ -85,10 +85,18 @@ class SolverParams:
 
     method: str = "auto"
     tol: float = 1e-8
+    threads: int = 2
+    """independent solves at once (the OT-RBM's two ventricles and σ), never more than the cores: 2 gives
+    the same fields bit for bit, 1.25x faster at 81 k nodes and 1.09x at 0.94 M on this 2-core machine
+    (memory-bound kernels share its memory bandwidth), for +10 % peak memory at 0.94 M (3.3 vs 3.0 GB);
+    1 for the least memory."""
 
     def __post_init__(self) -> None:
         check_choice("solver.method", self.method, ("auto", "amg", "direct", "cg"))
         check_range("solver.tol", self.tol, 0.0, 1.0, closed=False)
+        if not isinstance(self.threads, int) or isinstance(self.threads, bool):
+            raise ParameterError(f"solver.threads = {self.threads!r} must be a whole number. Fix: use 1 or 2")
+        check_range("solver.threads", self.threads, 1, 2)
 
 
 @dataclass(frozen=True)
