@@ -61,16 +61,9 @@ def interior_face_pairs(tets: np.ndarray, n_points: int | None = None) -> tuple[
     Faces are node triples in ascending order (unoriented).
     """
     n = int(tets.max()) + 1 if n_points is None else n_points
-    positional = float(n) ** 3 < 2**62  # else the keys would overflow: general row matching
-    if positional:
-        # sort each tet once: its four faces (drop one vertex) are then sorted triples
-        s = np.sort(tets, axis=1).astype(np.int64)
-        keys = np.empty((len(tets), 4), dtype=np.int64)
-        for j in range(4):
-            a, b, c = (s[:, k] for k in range(4) if k != j)
-            keys[:, j] = (a * n + b) * n + c
-        keys = keys.reshape(-1)
-    else:
+    keys = tet_face_keys(tets, n)
+    positional = keys is not None  # else the keys would overflow: general row matching
+    if not positional:
         keys = row_keys(all_tet_faces(tets).reshape(-1, 3), n)
     order = np.argsort(keys)  # equal keys end up adjacent; deterministic for a given input
     ks = keys[order]
