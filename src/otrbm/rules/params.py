@@ -86,9 +86,10 @@ class SolverParams:
     method: str = "auto"
     tol: float = 1e-8
     threads: int = 2
-    """independent solves at once (the OT-RBM's two ventricles and σ), never more than the cores: 2 gives
-    the same fields bit for bit, 1.25x faster at 81 k nodes and 1.09x at 0.94 M on this 2-core machine
-    (memory-bound kernels share its memory bandwidth), for +10 % peak memory at 0.94 M (3.3 vs 3.0 GB);
+    """independent solves at once (the OT-RBM's two ventricles and σ), never more than the cores; the fields
+    are the same bit for bit. Measured on this 2-core machine (memory-bound kernels share its bandwidth):
+    1.2x faster at 0.94 M nodes (62.6 vs 75.2 s) for +14 % peak memory (3.0 vs 2.65 GB); at 81 k within
+    the run-to-run noise (3.96 vs 4.94 s interleaved in one process, 4.27 vs 3.62 s in separate runs).
     1 for the least memory."""
 
     def __post_init__(self) -> None:
