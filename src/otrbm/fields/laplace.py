@@ -306,8 +306,8 @@ class LaplaceOperator:
 
 
 def _columns(A: sp.csr_matrix, cols: np.ndarray, n: int) -> sp.csr_matrix:
-    """``A[:, cols]`` for ascending unique ``cols`` of a CSR matrix with sorted indices (2–3x faster than
-    scipy's fancy indexing: one mask, no sort; the same matrix)."""
+    """``A[:, cols]`` for ascending unique ``cols`` of a CSR matrix with sorted indices: one mask over
+    the entries, no sort (the same CSR arrays as scipy's fancy indexing)."""
     new = np.full(n, -1, dtype=A.indices.dtype)
     new[cols] = np.arange(len(cols), dtype=A.indices.dtype)
     mapped = new[A.indices]

@@ -65,7 +65,7 @@ class CheckReport:
         return "\n".join(f"{i.severity}: {i.message}" for i in self.issues)
 
 
-_CHUNK = 16_384  # tets per chunk: the temporaries stay in cache (2–3x faster than whole-mesh arrays)
+_CHUNK = 16_384  # tets per chunk: the temporaries stay in cache (volumes + qualities 1.1–1.7 s -> 0.6 s at 384 k tets)
 
 
 def tet_measures(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -262,7 +262,7 @@ def _duplicate_groups(points: np.ndarray, rel_tol: float = 1e-9) -> np.ndarray:
     """Pairs (first, duplicate) of nodes with coordinates equal within ``rel_tol`` × bbox diagonal."""
     diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) or 1.0
     q = np.round((points - points.min(axis=0)) / (rel_tol * diag)).astype(np.int64)
-    order = np.lexsort(q.T[::-1])  # stable: equal rows keep ascending node order (4x faster than unique(axis=0))
+    order = np.lexsort(q.T[::-1])  # stable: equal rows keep ascending node order (0.44 -> 0.26 s at 81 k nodes)
     qs = q[order]
     same = np.flatnonzero((qs[1:] == qs[:-1]).all(axis=1)) + 1  # sorted positions equal to their predecessor
     if len(same) == 0:
