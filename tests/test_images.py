@@ -316,3 +316,34 @@ def test_thin_tilted_wall_keeps_its_thickness(thick, step):
     assert len(faces) > 1000 and np.isfinite(wall).mean() > 0.95
     assert wall[np.isfinite(wall)].min() > 0.3
     assert len(self_intersections(verts, tri)) == 0
+
+
+@pytest.mark.parametrize("wall", [3.0, 6.0])
+def test_rim_reach_is_the_wall_thickness_at_the_orifice(wall):
+    # a tube of myocardium (inner radius 10 mm, `wall` mm thick) around a blood pool below z = 0 and its
+    # vessel above: the endocardial faces just below the plane measure the wall, and the rim reach is
+    # that thickness + 1.5 voxels (the rounded corners), to within a voxel
+    from otrbm.meshing.image_labels import RIM_MARGIN_VOXELS, ValvePlane, rim_reach
+
+    h = 0.5
+    g = (np.stack(np.meshgrid(*[np.arange(80)] * 3, indexing="ij"), axis=-1) - 39.5) * h
+    r = np.hypot(g[..., 0], g[..., 1])
+    data = np.zeros(g.shape[:3], dtype=np.int16)
+    data[(r >= 10.0) & (r < 10.0 + wall) & (g[..., 2] < 0)] = 1  # myocardium
+    data[(r < 10.0) & (g[..., 2] < 0)] = 3  # blood pool
+    data[(r < 10.0 + wall) & (g[..., 2] >= 0)] = 7  # the vessel over the orifice and the rim
+    affine = np.diag([h, h, h, 1.0])
+    affine[:3, 3] = -39.5 * h
+    image = LabelImage(data, affine, "tube")
+    theta = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    z = np.repeat([-0.6, -1.1, -1.6], len(theta))
+    c = np.column_stack([10.0 * np.cos(np.tile(theta, 3)), 10.0 * np.sin(np.tile(theta, 3)), z])
+    normals = np.column_stack([-np.cos(np.tile(theta, 3)), -np.sin(np.tile(theta, 3)), np.zeros(len(z))])
+    disc = np.array([(x, y, 0.0) for x in np.arange(-9.5, 10, 1.0) for y in np.arange(-9.5, 10, 1.0)
+                     if x * x + y * y < 95.0])
+    plane = ValvePlane("mv", np.zeros(3), np.array([0.0, 0.0, 1.0]), 10.0, "test", orifice=disc)
+    is_myo = np.zeros(8, dtype=bool)
+    is_myo[1] = True
+    reach = rim_reach(plane, c, normals, np.ones(len(c), dtype=bool), image, is_myo)
+    assert reach == pytest.approx(wall + RIM_MARGIN_VOXELS * h, abs=h)
+    assert rim_reach(plane, c[:2], normals[:2], np.ones(2, dtype=bool), image, is_myo) is None  # too few faces

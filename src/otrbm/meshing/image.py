@@ -259,7 +259,8 @@ def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, pl
         p = pts[faces]
         n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-        raw, rule = classify_faces(p.mean(axis=1), n, img, groups, planes)
+        raw, rule, used = classify_faces(p.mean(axis=1), n, img, groups, planes)
+        info.planes.update(used)
         info.rules = {name: int((rule == i).sum()) for i, name in enumerate(
             ("undecided", "blood pool", "vessel", "cut plane", "facing a valve plane", "background"))}
         codes = clean_codes(pts, faces, raw, min_area)

@@ -9,7 +9,7 @@ surface is wound outwards (normals out of the myocardium).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.ndimage as ndi
@@ -33,8 +33,17 @@ POOL_CLOSING = 3
 SAMPLES: tuple[float, ...] = (0.75, 1.5, 2.25)
 #: the radial reach of an outflow cut beyond the orifice (mm, at least): the wall
 RIM_MARGIN = 5.0
-#: rim faces lie within this distance (mm) of the valve's orifice (interface voxels): a thick wall
+#: faces bordering a valve's own vessel lie within this distance (mm) of its orifice (interface voxels)
+#: to be its rim; so do faces facing across the plane when the wall thickness cannot be measured
 RIM_REACH = 20.0
+#: faces bordering a valve's own vessel may lie this far (mm) from its fitted plane: annuli are not flat
+VESSEL_BAND = 5.0
+#: rim reach = the wall thickness measured at the orifice + this many voxels (the rounded corners)
+RIM_MARGIN_VOXELS = 1.5
+#: endocardial faces within this many voxels of the orifice points measure the wall thickness there
+THICKNESS_NEAR = 2.0
+#: the wall thickness is measured along the inward normal up to this distance (mm)
+THICKNESS_MAX = 25.0
 #: fewest voxels on each side of a blood-pool/vessel interface for a plane to be fitted to it
 MIN_INTERFACE = 6
 #: faces whose normal is within this of the plane normal count as "facing across" the plane
@@ -54,6 +63,7 @@ class ValvePlane:
     source: str  #: "interface lv_blood/aorta (n voxels)" or "given"
     rms: float = 0.0  #: rms distance of the interface voxels from the plane (flatness)
     orifice: np.ndarray | None = field(default=None, repr=False)  #: (n, 3) interface points (mm), subsampled
+    rim_reach: float | None = None  #: how far (mm) rim faces may lie from the orifice; None: ``RIM_REACH``
 
     def distance(self, x: np.ndarray) -> np.ndarray:
         """Signed distance (mm) of points (..., 3) from the plane, positive beyond it (vessel side)."""
@@ -68,9 +78,11 @@ class ValvePlane:
         """Radius (mm) of an outflow cut: orifice + wall margin."""
         return self.radius + max(RIM_MARGIN, 0.35 * self.radius, 3.0 * spacing)
 
-    def near(self, x: np.ndarray, spacing: float) -> np.ndarray:
-        """Points (k, 3) close enough to the orifice to be on this valve's rim (``RIM_REACH`` from it)."""
-        reach = max(RIM_REACH, 3.0 * spacing)
+    def near(self, x: np.ndarray, spacing: float, reach: float | None = None) -> np.ndarray:
+        """Points (k, 3) within ``reach`` (mm; default ``rim_reach``, the wall thickness there, see
+        :func:`rim_reach`, else ``RIM_REACH``) of the orifice, and at least 3 voxels: close enough to be on
+        this valve's rim."""
+        reach = max(reach or (RIM_REACH if self.rim_reach is None else self.rim_reach), 3.0 * spacing)
         if self.orifice is None or len(self.orifice) == 0:
             return self.radial(x) <= self.radius + reach
         d, _ = cKDTree(self.orifice).query(x, distance_upper_bound=reach)
@@ -78,8 +90,9 @@ class ValvePlane:
 
     def line(self) -> str:
         """One line for reports."""
+        reach = "" if self.rim_reach is None else f", rim within {self.rim_reach:.1f} mm of the orifice"
         return (f"{self.name}: centre {fmt_mm(self.centre)}, normal {np.round(self.normal, 3).tolist()}, "
-                f"orifice radius {self.radius:.1f} mm, from {self.source}")
+                f"orifice radius {self.radius:.1f} mm{reach}, from {self.source}")
 
 
 def given_plane(name: str, spec) -> ValvePlane:
@@ -191,9 +204,43 @@ def cut_field(field: np.ndarray, image: LabelImage, offset: np.ndarray, plane: V
     return field, n_cut
 
 
+def rim_reach(plane: ValvePlane, centroids: np.ndarray, normals: np.ndarray, endo: np.ndarray, image: LabelImage,
+              is_myo: np.ndarray) -> float | None:
+    """How far (mm) this valve's rim faces may lie from its orifice: the wall thickness measured there + a margin.
+
+    The rim is the top of the wall around the orifice, as wide as the wall is thick. The thickness is measured
+    from the endocardial faces (``endo``, a mask) just below the plane (within ``THICKNESS_NEAR`` + 2 voxels of
+    the orifice points, 0.5–4 voxels below the plane, facing sideways): along each one's inward normal, the
+    distance to the first sample that is not myocardium (``is_myo``: label value -> bool), in half-voxel steps.
+    Their median + ``RIM_MARGIN_VOXELS`` voxels; None when fewer than 3 faces measure it.
+    """
+    if plane.orifice is None or len(plane.orifice) == 0:
+        return None
+    h, hmax = float(image.spacing.mean()), float(image.spacing.max())
+    d = plane.distance(centroids)
+    cand = np.flatnonzero(endo & (d <= -0.5 * h) & (d >= -4.0 * hmax) & (np.abs(normals @ plane.normal) <= FACING))
+    if len(cand):
+        dist, _ = cKDTree(plane.orifice).query(centroids[cand], distance_upper_bound=(THICKNESS_NEAR + 2.0) * hmax)
+        cand = cand[np.isfinite(dist)]
+    if len(cand) < 3:
+        return None
+    steps = np.arange(0.5 * h, THICKNESS_MAX + 0.5 * h, 0.5 * h)
+    x = centroids[cand, None, :] - steps[None, :, None] * normals[cand, None, :]  # (k, S, 3), into the wall
+    ijk = np.rint(image.index(x.reshape(-1, 3))).astype(np.int64)
+    inside = ((ijk >= 0) & (ijk < np.array(image.shape))).all(axis=1)
+    vals = image.data[tuple(np.clip(ijk, 0, np.array(image.shape) - 1).T)].astype(np.int64)
+    myo = (inside & is_myo[np.clip(vals, 0, len(is_myo) - 1)] & (vals >= 0)).reshape(len(cand), len(steps))
+    started = myo[:, 0]  # the first half-voxel inside the wall is myocardium
+    if started.sum() < 3:
+        return None
+    out = np.where(myo[started].all(axis=1), len(steps) - 1, np.argmax(~myo[started], axis=1))
+    return float(np.median(steps[out])) + RIM_MARGIN_VOXELS * hmax
+
+
 def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage, groups: dict[str, np.ndarray],
-                   planes: dict[str, ValvePlane]) -> tuple[np.ndarray, np.ndarray]:
-    """Code (index into :data:`CODES`, -1 undecided) and rule number of every face (see docs/methods/images.md).
+                   planes: dict[str, ValvePlane]) -> tuple[np.ndarray, np.ndarray, dict[str, ValvePlane]]:
+    """Code (index into :data:`CODES`, -1 undecided) and rule number of every face (see docs/methods/images.md),
+    and the planes as used: with the rim reach measured (:func:`rim_reach`) where it was not given.
 
     ``groups``: label name -> the label values of that name in ``image`` (``myo`` holds
     all myocardial values). Rule numbers: 1 blood pool, 2 vessel, 3 cut plane,
@@ -227,12 +274,19 @@ def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage
     code[seen == -2], rule[seen == -2] = 2, 5
     band = 2.5 * hmax
     best = np.full(len(centroids), np.inf)
+    is_myo = kind == -1
+    used: dict[str, ValvePlane] = {}
     for name, plane in planes.items():
         v = CODES.index(name)
+        if plane.rim_reach is None:
+            endo = seen == (1 if name in ("tv", "pv") else 0)
+            plane = replace(plane, rim_reach=rim_reach(plane, centroids, normals, endo, image, is_myo))
+        used[name] = plane
         d = plane.distance(centroids)
         near = plane.near(centroids, hmax)
         along = normals @ plane.normal
-        vessel = (seen == v) & near & (np.abs(d) <= band) & (along >= VESSEL_FACING)
+        vessel = ((seen == v) & plane.near(centroids, hmax, RIM_REACH) & (np.abs(d) <= max(band, VESSEL_BAND))
+                  & (along >= VESSEL_FACING))
         code[vessel], rule[vessel] = v, 2
         facing = along >= FACING
         across = (seen == -2) & near & facing & (np.abs(d) <= band) & (np.abs(d) < best)
@@ -243,4 +297,4 @@ def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage
         best[across] = np.abs(d[across])
     stray = np.isin(seen, (3, 4, 5, 6)) & (rule == 0)  # a vessel far from its valve: epicardium
     code[stray], rule[stray] = 2, 5
-    return code, rule
+    return code, rule, used
