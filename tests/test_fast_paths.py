@@ -89,7 +89,9 @@ def test_vcycle_is_a_symmetric_positive_definite_preconditioner_on_several_level
     M = vcycle(ml)
     rng = np.random.default_rng(0)
     x, y = rng.standard_normal((2, A.shape[0]))
-    assert abs(x @ (M @ y) - y @ (M @ x)) < 1e-10 * abs(x @ (M @ y))
+    # the cycle runs in float32: symmetric to single-precision rounding (measured 2.4e-7 relative; a cycle
+    # with two forward sweeps: 8e-2)
+    assert abs(x @ (M @ y) - y @ (M @ x)) < 1e-5 * abs(x @ (M @ y))
     assert x @ (M @ x) > 0 and y @ (M @ y) > 0
     b = A @ rng.standard_normal(A.shape[0])
     count = [0]

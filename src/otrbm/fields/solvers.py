@@ -160,8 +160,14 @@ def _amg_seeded(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     return _krylov(A, vcycle(ml), tol, maxiter, "cg+amg")
 
 
+def _single(A: sp.spmatrix) -> sp.csr_matrix:
+    """``A`` as float32 CSR, sharing its index arrays (only the values are copied)."""
+    A = A.tocsr()
+    return sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape)
+
+
 def vcycle(ml) -> spla.LinearOperator:
-    """A symmetric V-cycle of a pyamg hierarchy as a CG preconditioner.
+    """A symmetric V-cycle of a pyamg hierarchy as a CG preconditioner, in single precision.
 
     One forward Gauss–Seidel sweep on the way down, one backward sweep on the way
     up (so the cycle is symmetric, as CG needs) and an exact sparse-LU solve on the
@@ -172,18 +178,24 @@ def vcycle(ml) -> spla.LinearOperator:
     in hierarchies of three or more levels) get four sweeps each way: they cost ~1/20 of
     the finest level's and bring the CG iterations at 0.7–0.8 M unknowns from 28–36 to
     22–28 (1 M-node OT-RBM: Φ 3.5 → 2.9 s, σ 5.2 → 4.2 s).
+
+    The cycle runs in float32 (matrix values, vectors, coarse factor; CG itself stays in
+    float64): this memory-bound code then moves 8 instead of 12 bytes per matrix entry.
+    Measured on Φ at 81 k nodes: the same CG iterations at tolerances 1e-8, 1e-10 and 1e-12
+    (15, 19, 23), final residuals equal to 4 digits, solution within 3e-13 of the float64
+    cycle's, CG 0.147 → 0.131 s.
     """
     from pyamg.amg_core import gauss_seidel
 
-    levels = [(lv.A.tocsr(), lv.P.tocsr(), lv.R.tocsr()) for lv in ml.levels[:-1]]
-    lu = spd_lu(ml.levels[-1].A)
+    levels = [(_single(lv.A), _single(lv.P), _single(lv.R)) for lv in ml.levels[:-1]]
+    lu = spd_lu(_single(ml.levels[-1].A))
     n0 = ml.levels[0].A.shape[0]
 
     def apply(b: np.ndarray) -> np.ndarray:  # a loop, not a recursion: no reference cycle to keep it alive
-        b = np.ascontiguousarray(b, dtype=np.float64).ravel()
+        b = np.ascontiguousarray(b, dtype=np.float32).ravel()
         down = []
         for k, (A, _, R) in enumerate(levels):
-            x = np.zeros(A.shape[0])
+            x = np.zeros(A.shape[0], dtype=np.float32)
             for _ in range(1 if k == 0 else 4):
                 gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, A.shape[0], 1)
             down.append((x, b))
@@ -195,7 +207,7 @@ def vcycle(ml) -> spla.LinearOperator:
             for _ in range(1 if k == 0 else 4):
                 gauss_seidel(A.indptr, A.indices, A.data, x, b, A.shape[0] - 1, -1, -1)
             e = x
-        return e
+        return e.astype(np.float64)
 
     return spla.LinearOperator((n0, n0), matvec=apply, dtype=np.float64)
 
