@@ -9,7 +9,10 @@ peak memory (max RSS) is its own:
 
 * ``monodomain``: 150 ms of simulated activity from a point stimulus at the LV
   apex (Mitchell–Schaeffer, dt = 0.02 ms, scheme 'auto'); the time includes
-  assembly, the stability estimate and the time loop;
+  assembly, the stability estimate and the time loop; with the default engine (the compiled
+  passes of ``otrbm.simulate.monodomain_kernel`` where numba is installed), then the same run with
+  ``engine="numpy"`` (``monodomain-numpy``): ``monodomain_numba_vs_numpy`` gives the ratio of their
+  time loops and whether the activation maps are identical (they must be, to the last bit);
 * ``eikonal``: solves from the same stimulus with both engines in one process (so that they
   see the same machine load): the compiled ordered method (``engine="numba"``; its first call,
   which imports numba and compiles the kernel or loads it from numba's cache, is reported apart
@@ -20,8 +23,8 @@ peak memory (max RSS) is its own:
 ``--eikonal-mesh FILE`` adds the eikonal case on a mesh file (e.g. the OTVA study's biv-me meshes
 in ``benchmarks/.cache/otva/``) with OT-RBM fibres (``otrbm.fibers``) and the same speeds.
 
-Targets on the 2-core development machine: monodomain ≤ 30 s, eikonal ≤ 2 s (set-up and one
-solve) and one numba eikonal solve ≤ 0.5 s at ~80 k nodes (issue 15). Writes
+Targets on the 2-core development machine: monodomain ≤ 30 s (issue 15: ≤ 8 s at 80 k nodes), eikonal
+≤ 2 s (set-up and one solve) and one numba eikonal solve ≤ 0.5 s at ~80 k nodes (issue 15). Writes
 ``benchmarks/results/ep.json`` and prints it.
 
     python benchmarks/ep.py
@@ -141,10 +144,12 @@ def run_case(case: str, size: float, params: dict, repeat: int = 3, path: str | 
     stim = Stimulus(point=apex, radius=2.0)
     out = {"case": case, "nodes": mesh.n_points, "tets": mesh.n_tets, **({"mesh": path} if path else {})}
     t0 = time.perf_counter()
-    if case == "monodomain":
-        model = Monodomain(mesh, fiber, p)
+    if case.startswith("monodomain"):
+        model = Monodomain(mesh, fiber, p, engine="numpy" if case == "monodomain-numpy" else "auto")
         res = model.run(stim)
+        np.save(CACHE / f"{case}-activation.npy", res.activation)
         out.update(total_s=time.perf_counter() - t0, simulated_ms=res.info["t_end_ms"], steps=res.info["steps"],
+                   engine=res.info["engine"],
                    dt_ms=p.dt, scheme=res.info["scheme"], substeps=res.info["substeps"],
                    dt_limit_ms=res.info["dt_limit_ms"], seconds=res.info["seconds"],
                    ms_per_step=1e3 * res.info["seconds"]["time_loop"] / res.info["steps"])
@@ -210,18 +215,27 @@ def main() -> None:
         raise SystemExit(prep["error"])
     mesh_seconds = np.load(mesh_file(args.size))["seconds"].tolist()
     cases = []
-    runs = [("monodomain", ""), ("eikonal", "")] + [("eikonal", str(Path(f).resolve())) for f in args.eikonal_mesh]
+    runs = [("monodomain", ""), ("monodomain-numpy", ""), ("eikonal", "")]
+    runs += [("eikonal", str(Path(f).resolve())) for f in args.eikonal_mesh]
     for case, path in runs:
         res = _subprocess(["--repeat", str(args.repeat), "--case", case, str(args.size), json.dumps(prep["params"]),
                            path])
         res.setdefault("case", case)
         print(json.dumps(res), file=sys.stderr)
         cases.append(res)
-    targets = {"monodomain": 30.0, "eikonal": 2.0}
+    targets = {"monodomain": 30.0, "monodomain-numpy": 30.0, "eikonal": 2.0}
     for c in cases:
         if "total_s" in c:
             c["target_s"] = targets[c["case"]]
             c["meets_target"] = c["total_s"] <= targets[c["case"]]
+    loops = {c["case"]: c for c in cases if c["case"].startswith("monodomain") and "seconds" in c}
+    compare = {}
+    if len(loops) == 2:
+        a, b = (np.load(CACHE / f"{k}-activation.npy") for k in ("monodomain", "monodomain-numpy"))
+        compare = {"engines": [loops["monodomain"]["engine"], loops["monodomain-numpy"]["engine"]],
+                   "time_loop_speedup": loops["monodomain-numpy"]["seconds"]["time_loop"]
+                   / loops["monodomain"]["seconds"]["time_loop"],
+                   "identical_activation": bool(np.array_equal(a, b))}
     report = {
         "benchmark": "ep",
         "problem": f"built-in heart generate_heart(size={args.size:g}) with OT-RBM fibres; point stimulus r = 2 mm "
@@ -233,6 +247,7 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "wall_s": time.perf_counter() - t0,
         "cases": cases,
+        "monodomain_numba_vs_numpy": compare,
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "ep.json").write_text(json.dumps(report, indent=2))

@@ -135,6 +135,33 @@ def test_auto_and_implicit_schemes_agree_with_explicit():
         assert np.abs(r.activation - ref.activation).max() < 0.4  # ms, larger dt
 
 
+@pytest.mark.parametrize("params", [dict(dt=0.01, scheme="explicit"), dict(dt=0.1, scheme="auto"),
+                                    dict(dt=0.1, scheme="implicit", solver="amg")])
+def test_numba_engine_gives_the_numpy_numbers_to_the_last_bit(params):
+    pytest.importorskip("numba")
+    m = slab(0.25, 6.0)
+    f = np.tile([1.0, 0.0, 0.0], (m.n_points, 1))
+    stim = Stimulus(nodes=np.flatnonzero(m.points[:, 0] <= 1.0))
+    last = {}
+
+    def keep(engine):
+        return lambda t, u: last.__setitem__(engine, u.copy())
+
+    runs = {e: Monodomain(m, f, EPParams(**params), engine=e).run(stim, t_end=12.0, observe=keep(e), observe_every=6.0)
+            for e in ("numba", "numpy")}
+    assert runs["numba"].info["engine"] == "numba" and runs["numpy"].info["engine"] == "numpy"
+    assert runs["numba"].info["substeps"] == runs["numpy"].info["substeps"]
+    assert runs["numba"].activated.sum() > m.n_points // 2  # the wave crossed most of the slab
+    assert np.array_equal(runs["numba"].activation, runs["numpy"].activation)  # inf where not activated
+    assert np.array_equal(last["numba"], last["numpy"])  # u at the end
+
+
+def test_unknown_monodomain_engine_is_named():
+    m = slab(0.5, 2.0)
+    with pytest.raises(ParameterError, match="monodomain engine = 'fortran'"):
+        Monodomain(m, np.tile([1.0, 0.0, 0.0], (m.n_points, 1)), EPParams(D_l=0.3), engine="fortran")
+
+
 def test_mitchell_schaeffer_single_cell_action_potential():
     p = EPParams()
     dt = 0.01

@@ -161,14 +161,14 @@ def numba_available() -> bool:
         return False
 
 
-def resolve_engine(engine: str) -> str:
-    """``"numba"`` or ``"numpy"`` for ``engine`` (``"auto"``: numba when it is installed)."""
+def resolve_engine(engine: str, model: str = "eikonal") -> str:
+    """``"numba"`` or ``"numpy"`` for ``engine`` (``"auto"``: numba when it is installed) of ``model``."""
     if engine not in ENGINES:
-        raise ParameterError(f"eikonal engine = {engine!r} is not one of {', '.join(ENGINES)}; use e.g. engine='auto'")
+        raise ParameterError(f"{model} engine = {engine!r} is not one of {', '.join(ENGINES)}; use e.g. engine='auto'")
     if engine == "auto":
         return "numba" if numba_available() else "numpy"
     if engine == "numba" and not numba_available():
-        raise ParameterError("eikonal engine = 'numba' needs numba, which is not installed here; "
+        raise ParameterError(f"{model} engine = 'numba' needs numba, which is not installed here; "
                              "install it (pip install 'otrbm[fast]', or pip install numba) or use engine='numpy'")
     return engine
 

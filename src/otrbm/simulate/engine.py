@@ -38,6 +38,7 @@ from ..fields.laplace import stiffness
 from ..mesh.core import Mesh
 from .conductivity import conductivity_tensors
 from .diffusion import ExplicitDiffusion, ImplicitDiffusion, largest_eigenvalue, lumped_mass
+from .eikonal import resolve_engine
 from .ionic import MitchellSchaeffer
 from .model import EPModel, require_positive
 from .params import EPParams
@@ -52,6 +53,17 @@ SAFETY = 0.9
 CHECK_EVERY = 10  # steps between blow-up checks
 #: ms without a new activation (after the last stimulus) after which a run to activation gives up
 STALL_MS = 50.0
+
+def load_monodomain_kernel():
+    """:mod:`~otrbm.simulate.monodomain_kernel`, compiled (or loaded from numba's disk cache); None when numba
+    does not import (the numpy path runs instead)."""
+    try:
+        from . import monodomain_kernel as kernel
+    except ImportError:  # numba installed but broken (e.g. a NumPy it does not support)
+        return None
+    kernel.warm_up()
+    return kernel
+
 
 Progress = Callable[[float, float], None]  # (t, t_end or its current estimate) in ms
 Observer = Callable[[float, np.ndarray], None]  # (t ms, read-only view of u (N,))
@@ -116,7 +128,10 @@ class MonodomainEngine(EPModel):
     setup_timing = "assembly"
 
     def __init__(self, mesh: Mesh, fibers: np.ndarray, params: EPParams | None = None,
-                 per_tet: bool | None = None) -> None:
+                 per_tet: bool | None = None, engine: str = "auto") -> None:
+        #: the inner loop: "numba" (fused compiled passes, :mod:`~otrbm.simulate.monodomain_kernel`;
+        #: the same numbers to the last bit) or "numpy"; "auto": numba when it is installed
+        self.engine = resolve_engine(engine, "monodomain")
         super().__init__(mesh, fibers, params, per_tet)
         if self.conductivity.get("seconds"):
             self.timings["calibration"] = self.conductivity["seconds"]
@@ -204,13 +219,15 @@ class MonodomainEngine(EPModel):
                           observe_every)
         t0 = time.perf_counter()
         diffuse = self._diffusion(plan.scheme, plan.dt, plan.n_sub)
-        setup = time.perf_counter() - t0
         ionic = MitchellSchaeffer(self.params, plan.dt)
+        step, engine = self._stepper(plan, ionic, diffuse)
+        setup = time.perf_counter() - t0
         state = self._start(plan, ionic)
         t_loop = time.perf_counter()
-        stop, steps = self._time_loop(plan, state, ionic, diffuse)
+        stop, steps = self._time_loop(plan, state, step)
         loop = time.perf_counter() - t_loop
-        return self._result(state.activation, self._info(plan, state, diffuse, stop, steps, setup, loop))
+        info = self._info(plan, state, diffuse, stop, steps, setup, loop)
+        return self._result(state.activation, {**info, "engine": engine})
 
     def _plan(self, stimuli: Stimulus | Sequence[Stimulus], t_end: float | None, t_max: float | None,
               snapshots: str | None, every: float, progress: Progress | None, check_stability: bool,
@@ -261,18 +278,50 @@ class MonodomainEngine(EPModel):
             st.next_obs = plan.observe_every
         return st
 
-    def _time_loop(self, plan: RunPlan, st: RunState, ionic: MitchellSchaeffer,
-                   diffuse: ExplicitDiffusion | ImplicitDiffusion) -> tuple[str, int]:
+    def _stepper(self, plan: RunPlan, ionic: MitchellSchaeffer, diffuse: ExplicitDiffusion | ImplicitDiffusion
+                 ) -> tuple[Callable[[RunState, float, float], None], str]:
+        """``(step, engine)``: ``step(st, t, t_new)`` advances ``st`` over ``[t, t_new)`` in place (reaction,
+        stimuli, diffusion, threshold crossings), with the compiled passes when the engine is numba."""
+        dt = plan.dt
+        kernel = load_monodomain_kernel() if self.engine == "numba" else None
+        if kernel is None:
+            def step(st: RunState, t: float, t_new: float) -> None:
+                np.copyto(st.u_prev, st.u)
+                ionic.step(st.u, st.h, st.work)
+                self._stimulate(st.u, plan.stims, t, dt)
+                diffuse(st.u)
+                self._record_crossings(st, t, t_new, dt)
+            return step, "numpy"
+        coef, thr = ionic.coefficients, self.params.threshold
+        explicit = isinstance(diffuse, ExplicitDiffusion)
+        if explicit:  # unsigned views of the indices: numba then skips its negative-index wrap-around
+            K = diffuse.K
+            csr = (K.indptr.view(f"u{K.indptr.itemsize}"), K.indices.view(f"u{K.indices.itemsize}"), K.data)
+
+        def fast(st: RunState, t: float, t_new: float) -> None:
+            kernel.reaction(st.u, st.h, st.u_prev, *coef)
+            self._stimulate(st.u, plan.stims, t, dt)
+            if not explicit:
+                diffuse(st.u)
+                self._record_crossings(st, t, t_new, dt)
+                return
+            for s in range(diffuse.n_sub):
+                kernel.matvec(*csr, st.u, st.work)
+                n = kernel.explicit_update(st.u, st.work, diffuse.scale, s == diffuse.n_sub - 1, st.u_prev,
+                                           st.waiting, st.activation, thr, t, dt)
+            if n:
+                st.n_waiting -= n
+                st.t_last = t_new
+        return fast, "numba"
+
+    def _time_loop(self, plan: RunPlan, st: RunState, step: Callable[[RunState, float, float], None]
+                   ) -> tuple[str, int]:
         """Step to the horizon or to a stop rule; ``(info["stop"], steps taken)``."""
         dt, n_steps = plan.dt, plan.n_steps
         for k in range(n_steps):
             t = k * dt
-            np.copyto(st.u_prev, st.u)
-            ionic.step(st.u, st.h, st.work)
-            self._stimulate(st.u, plan.stims, t, dt)
-            diffuse(st.u)
             t_new = t + dt
-            self._record_crossings(st, t, t_new, dt)
+            step(st, t, t_new)
             stop = self._stop_rule(plan, st, t_new) if plan.to_activation else None
             done = stop is not None
             if done or k % CHECK_EVERY == CHECK_EVERY - 1 or k == n_steps - 1:

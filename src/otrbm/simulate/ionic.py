@@ -55,6 +55,11 @@ class MitchellSchaeffer:
         self._a = dt / p.tau_in
         self._b = 1.0 - dt / p.tau_out
 
+    @property
+    def coefficients(self) -> tuple[float, float, float, float, float]:
+        """``(dt/τ_in, 1 − dt/τ_out, v_gate, e^{−dt/τ_open}, e^{−dt/τ_close})``: the step's constants."""
+        return self._a, self._b, self.p.v_gate, self._open, self._close
+
     @staticmethod
     def rest_state(n: int) -> tuple[np.ndarray, np.ndarray]:
         """``(u, h)`` at rest: u = 0, h = 1."""

@@ -67,12 +67,15 @@ class Monodomain(MonodomainEngine):
     per_tet : force the interpretation of ``fibers`` (default: from its shape).
     cache : where calibrations are cached: ``True`` (``$XDG_CACHE_HOME/otrbm``), a folder, or
         ``False`` (memory only); see :func:`otrbm.simulate.calibrate.mesh_conductivities`.
+    engine : the time loop's inner passes: ``"numba"`` (compiled, :mod:`otrbm.simulate.monodomain_kernel`),
+        ``"numpy"``, or ``"auto"`` (numba when it is installed); both give the same numbers to the last bit.
     """
 
     def __init__(self, mesh: Mesh, fibers: np.ndarray, params: EPParams | None = None,
-                 per_tet: bool | None = None, cache: bool | str | os.PathLike | None = True) -> None:
+                 per_tet: bool | None = None, cache: bool | str | os.PathLike | None = True,
+                 engine: str = "auto") -> None:
         self._cache = cache
-        super().__init__(mesh, fibers, params, per_tet)
+        super().__init__(mesh, fibers, params, per_tet, engine)
 
     def _parameters(self, p: EPParams) -> EPParams:
         """``p`` with calibrated ``D_l``, ``D_t`` when ``D_l`` is unset (the time counts as assembly)."""
