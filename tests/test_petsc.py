@@ -113,6 +113,25 @@ def test_cli_under_mpirun_without_the_petsc_backend_is_refused(tmp_path, capsys,
     assert "--backend petsc" in capsys.readouterr().err and not out.exists()
 
 
+def test_cli_simulate_under_mpirun_without_the_petsc_backend_is_refused(tmp_path, capsys, monkeypatch):
+    from otrbm.cli.main import main
+
+    monkeypatch.setenv("PMI_SIZE", "2")  # what MPICH's mpiexec sets on each rank
+    out = tmp_path / "activation.vtu"
+    assert main(["simulate", "builtin:heart", "-o", str(out), "--stimulus-tag", "lv_apex"]) == 2
+    err = capsys.readouterr().err
+    assert "otrbm simulate runs on 2 MPI ranks" in err and "--backend petsc" in err and not out.exists()
+
+
+@pytest.mark.skipif(HAVE_PETSC, reason="petsc4py is installed here")
+def test_without_petsc4py_simulate_with_the_petsc_backend_fails_cleanly(tmp_path, capsys):
+    from otrbm.cli.main import main
+
+    out = tmp_path / "activation.vtu"
+    assert main(["simulate", "builtin:heart", "-o", str(out), "--stimulus-tag", "lv_apex", "--backend", "petsc"]) == 2
+    assert "petsc4py" in capsys.readouterr().err and not out.exists()
+
+
 # ----------------------------------------------------------------------------- one rank, in process
 def _phi(mesh):
     return [(mesh.nodes("lv_endo"), -2.0), (mesh.nodes("rv_endo"), 1.0), (mesh.nodes("epi"), 0.0)]
@@ -247,6 +266,29 @@ def test_cli_under_mpirun_matches_serial(mesh_file, tmp_path):
         assert np.array_equal(a[k], b[k]), k
     for k in ("helix", "alpha", "beta"):  # degrees; +-90 is one line, so compare modulo 180
         assert np.abs((a[k] - b[k] + 90.0) % 180.0 - 90.0).max() <= 1e-6, k
+
+
+def test_cli_simulate_under_mpirun_matches_serial(mesh_file, tmp_path):
+    """``mpirun -n 2 otrbm simulate --backend petsc`` with implicit diffusion gives the serial activation map."""
+    from otrbm.cli.main import main
+    from otrbm.io import read_mesh
+
+    fibres = tmp_path / "fibres.vtu"
+    assert main(["fibers", str(mesh_file), "-o", str(fibres), "-q"]) == 0
+    params = tmp_path / "implicit.toml"
+    params.write_text('[time]\nscheme = "implicit"\ndt = 0.1\ntol = 1e-10\n')
+    serial, dist = tmp_path / "serial.vtu", tmp_path / "mpi.vtu"
+    common = ["--params", str(params), "--stimulus-tag", "lv_apex", "-q"]  # until every node has activated
+    assert main(["simulate", str(fibres), "-o", str(serial), *common]) == 0
+    otrbm_exe = Path(sys.executable).with_name("otrbm")
+    summary = tmp_path / "mpi.json"
+    _mpirun(str(otrbm_exe), "simulate", str(fibres), "-o", str(dist), *common, "--backend", "petsc",
+            "--summary", str(summary))
+    info = json.loads(summary.read_text())
+    assert info["scheme"] == "implicit" and info["linear_solver"] == "petsc" and info["linear_iterations"] > 0
+    a, b = read_mesh(serial).point_data["activation"], read_mesh(dist).point_data["activation"]
+    assert np.isfinite(a).all() and np.isfinite(b).all() and a.max() > 50.0
+    assert np.abs(a - b).max() < 1e-3  # ms
 
 
 # ----------------------------------------------------------------------------- the 2-rank script

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 from ..errors import ParameterError
 from .common import (
     METHOD_NAMES,
+    add_backend,
     add_common,
     add_mesh_input,
     check_input,
@@ -18,6 +18,7 @@ from .common import (
     label_spec_file,
     load_mesh,
     output,
+    with_backend,
 )
 
 
@@ -60,10 +61,7 @@ def register(sub) -> None:
                    "(default: the codes of the region array: LV 0, RV 1, LVOT 2, RVOT 3, septum 4)")
     p.add_argument("--summary", metavar="JSON", help="write timings, solver iterations and field statistics "
                    "(.json; written together with the mesh, all or nothing)")
-    p.add_argument("--backend", choices=["scipy", "petsc"], default="scipy",
-                   help="linear algebra of the Laplace solves: scipy (serial, default) or petsc (CG + AMG in PETSc; "
-                   "run under `mpirun -n N otrbm fibers ...` to partition the mesh over N ranks; needs petsc4py, "
-                   "see docs/petsc.md)")
+    add_backend(p, "the Laplace solves")
     p.add_argument("--png", metavar="PNG", help="also draw the fibres: glyphs coloured by the helix angle on the "
                    "opaque heart, anterior / posterior / base views and a long-axis cut (off-screen)")
     add_common(p)
@@ -79,17 +77,7 @@ def carp_output(args) -> Path | None:
 
 def run(args, reporter) -> int:
     """Run ``otrbm fibers``; returns the exit code. With ``--backend petsc`` rank 0 works, the other ranks serve."""
-    ranks = int(os.environ.get("OMPI_COMM_WORLD_SIZE") or os.environ.get("PMI_SIZE") or 1)  # Open MPI, MPICH
-    if ranks > 1 and args.backend != "petsc":
-        raise ParameterError(f"otrbm fibers runs on {ranks} MPI ranks, but --backend {args.backend} is serial: every "
-                             "rank would do the whole work and write the same files. Fix: add --backend petsc, or "
-                             "run it without mpirun")
-    if args.backend == "petsc":
-        from ..fields.petsc_backend import session
-
-        with session() as root:
-            return _run(args, reporter) if root else 0
-    return _run(args, reporter)
+    return with_backend(args, "fibers", lambda: _run(args, reporter))
 
 
 def _run(args, reporter) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..errors import ParameterError
 from .common import (
+    add_backend,
     add_common,
     add_mesh_input,
     check_number,
@@ -21,6 +22,7 @@ from .common import (
     plain,
     require_mm,
     require_tags,
+    with_backend,
 )
 
 #: exit code when the run finished but left nodes unactivated (the output is written)
@@ -96,6 +98,8 @@ def register(sub) -> None:
                    "timings, total activation time, fraction activated) as JSON")
     p.add_argument("--png", metavar="PNG", help="also draw the activation map: colours with isochrone lines every "
                    "10 ms on the opaque heart, the stimuli, anterior / posterior / base views (off-screen)")
+    add_backend(p, "the monodomain's implicit diffusion steps (scheme implicit, or auto when dt needs more "
+                "than max_substeps explicit sub-steps; explicit steps and the eikonal stay on rank 0)")
     add_common(p)
     p.set_defaults(func=run)
 
@@ -115,7 +119,12 @@ def cli_params(args):
 
 
 def run(args, reporter) -> int:
-    """Run ``otrbm simulate``; returns the exit code (see :data:`EXIT_UNREACHED`)."""
+    """Run ``otrbm simulate``; returns the exit code (see :data:`EXIT_UNREACHED`). With ``--backend petsc`` rank 0
+    works, the other ranks serve its implicit diffusion solves."""
+    return with_backend(args, "simulate", lambda: _run(args, reporter))
+
+
+def _run(args, reporter) -> int:
     if args.snapshots and args.model != "ms":
         raise ParameterError("--snapshots needs --model ms (the eikonal has no time course). Fix: drop --snapshots "
                              "or use --model ms")

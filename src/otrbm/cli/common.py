@@ -223,6 +223,31 @@ def require_mm(mesh) -> None:
                     f"meaningless. Fix: convert the mesh to mm, `otrbm convert IN heart.vtu --units {unit}`")
 
 
+def add_backend(p: argparse.ArgumentParser, solves: str) -> None:
+    """The ``--backend scipy|petsc`` option of a command whose ``solves`` can run in PETSc over MPI ranks."""
+    p.add_argument("--backend", choices=["scipy", "petsc"], default="scipy",
+                   help=f"linear algebra of {solves}: scipy (serial, default) or petsc (CG + AMG in PETSc; run "
+                   f"under `mpirun -n N otrbm {p.prog.split()[-1]} ...` to partition the matrices over N ranks; "
+                   "needs petsc4py, see docs/petsc.md)")
+
+
+def with_backend(args, command: str, work) -> int:
+    """``work()`` on the backend of ``args.backend``: with ``petsc`` rank 0 works inside a PETSc session and the
+    other ranks serve its solves (they return 0). Under ``mpirun`` a serial backend is refused: every rank would
+    do the whole run and write the same files."""
+    ranks = int(os.environ.get("OMPI_COMM_WORLD_SIZE") or os.environ.get("PMI_SIZE") or 1)  # Open MPI, MPICH
+    if ranks > 1 and args.backend != "petsc":
+        raise ParameterError(f"otrbm {command} runs on {ranks} MPI ranks, but --backend {args.backend} is serial: "
+                             "every rank would do the whole work and write the same files. Fix: add --backend "
+                             "petsc, or run it without mpirun")
+    if args.backend != "petsc":
+        return work()
+    from ..fields.petsc_backend import session
+
+    with session() as root:
+        return work() if root else 0
+
+
 def require_tags(mesh, names: Iterable[str], why: str = "") -> None:
     """Raise :class:`LabelError` naming every tag of ``names`` that is missing or empty (:meth:`Mesh.require`)."""
     mesh.require(*names, why=why)
