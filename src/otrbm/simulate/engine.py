@@ -13,6 +13,12 @@ Rush–Larsen for h, plus ``dt·J_stim``), then a diffusion sub-step, explicit
 (:class:`~otrbm.simulate.diffusion.ImplicitDiffusion`); ``λ_max`` of the explicit
 stability limit is estimated once, on first use.
 
+With numba installed (``engine="auto"`` or ``"numba"``) a step is three compiled passes over the nodes
+(:mod:`~otrbm.simulate.monodomain_kernel`: reaction; the stiffness product on numba's threads; the
+diffusion update with the threshold crossings) instead of about twenty numpy passes, with the same
+arithmetic in the same order: the same numbers to the last bit. Measured (``benchmarks/results/ep.json``,
+150 ms at 71 k nodes, 2 cores): 1.78 ms per step against 4.12 ms, 15.0 s against 31.8 s in all.
+
 ``scheme = "auto"`` uses explicit steps when ``dt`` is below 0.9× the limit,
 explicit sub-steps (at most ``max_substeps`` per dt) when that suffices, and the
 implicit step otherwise. The solution is checked every few steps: ``u`` outside
@@ -53,6 +59,7 @@ SAFETY = 0.9
 CHECK_EVERY = 10  # steps between blow-up checks
 #: ms without a new activation (after the last stimulus) after which a run to activation gives up
 STALL_MS = 50.0
+
 
 def load_monodomain_kernel():
     """:mod:`~otrbm.simulate.monodomain_kernel`, compiled (or loaded from numba's disk cache); None when numba
