@@ -156,6 +156,31 @@ def test_numba_engine_gives_the_numpy_numbers_to_the_last_bit(params):
     assert np.array_equal(last["numba"], last["numpy"])  # u at the end
 
 
+def test_stiffness_product_is_serialised_under_numbas_workqueue_layer(monkeypatch):
+    # numba's "workqueue" layer aborts the process when two threads enter parallel code at once
+    numba = pytest.importorskip("numba")
+    import scipy.sparse as sp
+
+    from otrbm.simulate import monodomain_kernel as mk
+
+    entered = []
+
+    class Recorder:
+        def __enter__(self):
+            entered.append(True)
+
+        def __exit__(self, *exc):
+            return False
+
+    A = sp.csr_matrix(np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 2.0]]))
+    x, y = np.array([1.0, 2.0, 3.0]), np.empty(3)
+    monkeypatch.setattr(mk, "_WORKQUEUE", Recorder())
+    for layer, locked in (("omp", 0), ("workqueue", 1)):
+        monkeypatch.setattr(numba, "threading_layer", lambda layer=layer: layer)
+        mk.product(A.indptr.view(np.uint32), A.indices.view(np.uint32), A.data, x, y)
+        assert np.array_equal(y, A @ x) and len(entered) == locked
+
+
 def test_unknown_monodomain_engine_is_named():
     m = slab(0.5, 2.0)
     with pytest.raises(ParameterError, match="monodomain engine = 'fortran'"):

@@ -313,7 +313,7 @@ class MonodomainEngine(EPModel):
                 self._record_crossings(st, t, t_new, dt)
                 return
             for s in range(diffuse.n_sub):
-                kernel.matvec(*csr, st.u, st.work)
+                kernel.product(*csr, st.u, st.work)
                 n = kernel.explicit_update(st.u, st.work, diffuse.scale, s == diffuse.n_sub - 1, st.u_prev,
                                            st.waiting, st.activation, thr, t, dt)
             if n:

@@ -19,6 +19,8 @@ disk (``cache=True``).
 
 from __future__ import annotations
 
+import threading
+
 import numba
 import numpy as np
 
@@ -71,6 +73,20 @@ def explicit_update(u, y, scale, record, u_prev, waiting, activation, thr, t, dt
             waiting[i] = False
             count += 1
     return count
+
+
+#: numba's "workqueue" threading layer (used when neither OpenMP nor TBB is found) aborts the process when two
+#: Python threads enter parallel code at once: :func:`product` then takes this lock
+_WORKQUEUE = threading.Lock()
+
+
+def product(indptr, indices, data, x, y) -> None:
+    """:func:`matvec`, safe to call from several Python threads whatever numba's threading layer is."""
+    if numba.threading_layer() == "workqueue":
+        with _WORKQUEUE:
+            matvec(indptr, indices, data, x, y)
+    else:
+        matvec(indptr, indices, data, x, y)
 
 
 def warm_up() -> None:
