@@ -41,7 +41,7 @@ VESSEL_BAND = 5.0
 #: rim reach = the wall thickness measured at the orifice + this many voxels (the rounded corners)
 RIM_MARGIN_VOXELS = 1.5
 #: endocardial faces within this many voxels of the orifice points measure the wall thickness there
-THICKNESS_NEAR = 2.0
+THICKNESS_NEAR = 4.0
 #: the wall thickness is measured along the inward normal up to this distance (mm)
 THICKNESS_MAX = 25.0
 #: fewest voxels on each side of a blood-pool/vessel interface for a plane to be fitted to it
@@ -209,8 +209,8 @@ def rim_reach(plane: ValvePlane, centroids: np.ndarray, normals: np.ndarray, end
     """How far (mm) this valve's rim faces may lie from its orifice: the wall thickness measured there + a margin.
 
     The rim is the top of the wall around the orifice, as wide as the wall is thick. The thickness is measured
-    from the endocardial faces (``endo``, a mask) just below the plane (within ``THICKNESS_NEAR`` + 2 voxels of
-    the orifice points, 0.5–4 voxels below the plane, facing sideways): along each one's inward normal, the
+    from the endocardial faces (``endo``, a mask) just below the plane (within ``THICKNESS_NEAR`` voxels of the
+    orifice points, 0.5–4 voxels below the plane, facing sideways): along each one's inward normal, the
     distance to the first sample that is not myocardium (``is_myo``: label value -> bool), in half-voxel steps.
     Their median + ``RIM_MARGIN_VOXELS`` voxels; None when fewer than 3 faces measure it.
     """
@@ -220,7 +220,7 @@ def rim_reach(plane: ValvePlane, centroids: np.ndarray, normals: np.ndarray, end
     d = plane.distance(centroids)
     cand = np.flatnonzero(endo & (d <= -0.5 * h) & (d >= -4.0 * hmax) & (np.abs(normals @ plane.normal) <= FACING))
     if len(cand):
-        dist, _ = cKDTree(plane.orifice).query(centroids[cand], distance_upper_bound=(THICKNESS_NEAR + 2.0) * hmax)
+        dist, _ = cKDTree(plane.orifice).query(centroids[cand], distance_upper_bound=THICKNESS_NEAR * hmax)
         cand = cand[np.isfinite(dist)]
     if len(cand) < 3:
         return None
