@@ -110,6 +110,9 @@ def test_surface_labels_and_cuts():
     assert info.labelling.startswith("image")
     assert set(info.planes) == {"mv", "av", "tv", "pv"} and info.cut_voxels.keys() == {"av", "pv"}
     assert info.rules["blood pool"] > 0 and info.rules["vessel"] + info.rules["cut plane"] > 0
+    # the rim reach was measured at every valve (here 4.8-10.2 mm: the wall + 1.5 voxels) and is reported
+    assert all(2.0 < p.rim_reach < 20.0 for p in info.planes.values())
+    assert sum("rim within" in line for line in info.summary()) == 4
 
 
 def _fitted_planes(img: LabelImage):
