@@ -102,6 +102,62 @@ def test_vcycle_is_a_symmetric_positive_definite_preconditioner_on_several_level
     assert count[0] < unpre[0] / 2
 
 
+def test_compiled_sweep_is_pyamgs_gauss_seidel_bit_for_bit_and_the_cycle_uses_it_without_the_gil():
+    import pytest
+
+    pytest.importorskip("numba")
+    from pyamg.amg_core import gauss_seidel
+
+    from otrbm.fields import solvers
+    from otrbm.fields.relax_kernel import sweep
+
+    m = box(8)
+    A = solvers._single(stiffness(m.points, m.tets) + sp.identity(m.n_points) * 1e-2)
+    b = np.random.default_rng(2).standard_normal(m.n_points).astype(np.float32)
+    kernel, arrays = solvers._smoother()
+    assert kernel is sweep
+    ours, theirs = np.zeros_like(b), np.zeros_like(b)
+    for start, stop, step in ((0, m.n_points, 1), (m.n_points - 1, -1, -1)) * 2:
+        kernel(*arrays(A), ours, b, start, stop, step)
+        gauss_seidel(A.indptr, A.indices, A.data, theirs, b, start, stop, step)
+    assert np.array_equal(ours, theirs) and np.any(ours)
+    assert sweep.targetoptions["nogil"]  # compiled to release the GIL: concurrent solves overlap
+
+
+def test_vcycle_without_numba_falls_back_to_pyamgs_sweep_with_the_same_result(monkeypatch):
+    import sys
+
+    import pytest
+
+    pytest.importorskip("numba")
+    from otrbm.fields import solvers
+
+    m = box(10)
+    K = stiffness(m.points, m.tets)
+    free = np.flatnonzero(m.points[:, 0] > 1e-9)
+    ml = pyamg.smoothed_aggregation_solver(K[free][:, free].tocsr(), max_coarse=20, smooth=None,
+                                           improve_candidates=None)
+    b = np.random.default_rng(3).standard_normal(len(free))
+    compiled = vcycle(ml) @ b
+    monkeypatch.setitem(sys.modules, "otrbm.fields.relax_kernel", None)  # `import` now raises ImportError
+    assert solvers._smoother()[0] is pyamg.amg_core.gauss_seidel
+    assert np.array_equal(vcycle(ml) @ b, compiled)
+
+
+def test_amg_set_up_draws_no_random_numbers():
+    from otrbm.fields.solvers import make_solver
+
+    m = box(12)
+    K = stiffness(m.points, m.tets)
+    free = np.flatnonzero(m.points[:, 0] > 1e-9)
+    A = K[free][:, free].tocsr()
+    np.random.seed(7)
+    before = np.random.get_state()[1].copy()
+    make_solver(A, "amg", 1e-8)
+    after = np.random.get_state()
+    assert np.array_equal(after[1], before) and after[2] == 624  # the generator was not touched
+
+
 def test_spd_lu_solves_to_round_off():
     m = box(6)
     K = stiffness(m.points, m.tets) + sp.identity(m.n_points) * 1e-3

@@ -12,7 +12,6 @@ petsc4py, :mod:`otrbm.fields.petsc_backend`): asked for with ``method="petsc"`` 
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -32,7 +31,6 @@ COARSEST = 30_000
 #: linear-algebra backends: serial scipy/pyamg, or PETSc over MPI ranks
 BACKEND_NAMES = ("scipy", "petsc")
 _ACTIVE = ["scipy"]  # a stack: use_backend() pushes
-_SEEDED = threading.Lock()  # around code that seeds numpy's global generator
 
 
 def current_backend() -> str:
@@ -130,33 +128,21 @@ def _krylov(A: sp.csr_matrix, M, tol: float, maxiter: int, name: str) -> Solve:
 
 
 def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
-    # pyamg estimates spectral radii from a random start vector drawn from numpy's global
-    # generator; a fixed seed (global state restored afterwards) makes results bit-identical,
-    # and the lock keeps two threads' set-ups (the OT-RBM's concurrent solves) from interleaving
-    with _SEEDED:
-        return _amg_seeded(A, tol, maxiter)
-
-
-def _amg_seeded(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     import pyamg
 
-    state = np.random.get_state()
-    try:
-        np.random.seed(20190101)
-        # plain aggregation (no prolongator smoothing): ~10x cheaper set-up than smoothed
-        # aggregation. One aggregation step coarsens 15–24x; whenever that lands at most at
-        # COARSEST unknowns the hierarchy stops there: a two-level method with an exact
-        # sparse-LU coarse solve, which halves the CG iterations compared with more levels
-        # (measured on the OT-RBM problems: 20 instead of 40 at 100 k unknowns, 20 instead of
-        # 42 at 600 k). Only larger problems get a third level, so the LU factor stays small
-        # (memory) on million-node meshes.
-        n = A.shape[0]
-        levels = {"max_coarse": COARSEST} if n > COARSEST else {"max_coarse": 1, "max_levels": 2}
-        ml = pyamg.smoothed_aggregation_solver(
-            A, symmetry="symmetric", coarse_solver="splu", smooth=None, improve_candidates=None, **levels,
-        )
-    finally:
-        np.random.set_state(state)
+    # plain aggregation (no prolongator smoothing): ~10x cheaper set-up than smoothed
+    # aggregation. One aggregation step coarsens 15–24x; whenever that lands at most at
+    # COARSEST unknowns the hierarchy stops there: a two-level method with an exact
+    # sparse-LU coarse solve, which halves the CG iterations compared with more levels
+    # (measured on the OT-RBM problems: 20 instead of 40 at 100 k unknowns, 20 instead of
+    # 42 at 600 k). Only larger problems get a third level, so the LU factor stays small
+    # (memory) on million-node meshes. This set-up draws no random numbers (no spectral-radius
+    # estimate without prolongator smoothing; a test checks it), so it is deterministic.
+    n = A.shape[0]
+    levels = {"max_coarse": COARSEST} if n > COARSEST else {"max_coarse": 1, "max_levels": 2}
+    ml = pyamg.smoothed_aggregation_solver(
+        A, symmetry="symmetric", coarse_solver="splu", smooth=None, improve_candidates=None, **levels,
+    )
     return _krylov(A, vcycle(ml), tol, maxiter, "cg+amg")
 
 
@@ -184,10 +170,13 @@ def vcycle(ml) -> spla.LinearOperator:
     Measured on Φ at 81 k nodes: the same CG iterations at tolerances 1e-8, 1e-10 and 1e-12
     (15, 19, 23), final residuals equal to 4 digits, solution within 3e-13 of the float64
     cycle's, CG 0.147 → 0.131 s.
-    """
-    from pyamg.amg_core import gauss_seidel
 
+    The sweeps are :func:`otrbm.fields.relax_kernel.sweep` when numba is installed (pyamg's kernel,
+    bit for bit, but without the GIL, so concurrent solves on two threads overlap), else pyamg's.
+    """
+    gauss_seidel, smoothed = _smoother()
     levels = [(_single(lv.A), _single(lv.P), _single(lv.R)) for lv in ml.levels[:-1]]
+    sweeps = [smoothed(A) for A, _, _ in levels]
     lu = spd_lu(_single(ml.levels[-1].A))
     n0 = ml.levels[0].A.shape[0]
 
@@ -197,7 +186,7 @@ def vcycle(ml) -> spla.LinearOperator:
         for k, (A, _, R) in enumerate(levels):
             x = np.zeros(A.shape[0], dtype=np.float32)
             for _ in range(1 if k == 0 else 4):
-                gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, A.shape[0], 1)
+                gauss_seidel(*sweeps[k], x, b, 0, A.shape[0], 1)
             down.append((x, b))
             b = R @ (b - A @ x)
         e = lu.solve(b)
@@ -205,11 +194,24 @@ def vcycle(ml) -> spla.LinearOperator:
             (A, P, _), (x, b) = levels[k], down[k]
             x += P @ e
             for _ in range(1 if k == 0 else 4):
-                gauss_seidel(A.indptr, A.indices, A.data, x, b, A.shape[0] - 1, -1, -1)
+                gauss_seidel(*sweeps[k], x, b, A.shape[0] - 1, -1, -1)
             e = x
         return e.astype(np.float64)
 
     return spla.LinearOperator((n0, n0), matvec=apply, dtype=np.float64)
+
+
+def _smoother():
+    """``(gauss_seidel, arrays)``: the sweep kernel (numba's without the GIL if installed, else pyamg's)
+    and ``arrays(A)``, the ``(indptr, indices, data)`` it takes (unsigned index views for numba: with
+    signed indices its bounds wrap-around check makes the sweep 1.5x slower, measured)."""
+    try:
+        from .relax_kernel import sweep
+    except ImportError:  # numba is an optional extra (otrbm[fast])
+        from pyamg.amg_core import gauss_seidel
+
+        return gauss_seidel, lambda A: (A.indptr, A.indices, A.data)
+    return sweep, lambda A: (A.indptr.view(f"u{A.indptr.itemsize}"), A.indices.view(f"u{A.indices.itemsize}"), A.data)
 
 
 def _jacobi_cg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:

@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -188,76 +190,112 @@ def _dirichlet_sets(mesh: Mesh, v: int, domain: np.ndarray) -> tuple[np.ndarray,
     return out[0], out[1], out[2]
 
 
-def _ventricle(mesh: Mesh, p: FiberParams, grads: GradientOperator, op: LaplaceOperator, v: int,
-               mask: np.ndarray, log: list) -> tuple:
-    """One ventricle's w (clipped), Ψ_basal, Ψ_OT, Ψ and nodal ∇Ψ (Eq. 1) on its operator ``op``."""
-    t = time.perf_counter()
+def _ventricle_solves(mesh: Mesh, p: FiberParams, op: LaplaceOperator, v: int) -> list[tuple[str, list]]:
+    """One ventricle's Dirichlet problems on its operator ``op``: ``[(field name, dirichlet), ...]``
+    (w, then Ψ_basal and Ψ_OT, or the single Ψ)."""
     domain = np.zeros(mesh.n_points, dtype=bool)
     domain[op.domain_nodes] = True
     apex, inflow, outflow = _dirichlet_sets(mesh, v, domain)
     name = _NAMES[v].lower()
-    w_c = np.clip(solve_logged(op, [(apex, 1.0), (inflow, 1.0), (outflow, 0.0)], f"w_{name}", log), 0.0, 1.0)
+    problems = [(f"w_{name}", [(apex, 1.0), (inflow, 1.0), (outflow, 0.0)])]
     if p.longitudinal.mode == "paper":
-        basal = solve_logged(op, [(apex, 0.0), (inflow, 1.0)], f"psi_basal_{name}", log)
-        ot = solve_logged(op, [(apex, 0.0), (outflow, 1.0)], f"psi_ot_{name}", log)
-        g = w_c[:, None] * grads.nodal(basal, mask) + (1 - w_c[:, None]) * grads.nodal(ot, mask)
-        combined = w_c * basal + (1 - w_c) * ot
+        problems += [(f"psi_basal_{name}", [(apex, 0.0), (inflow, 1.0)]),
+                     (f"psi_ot_{name}", [(apex, 0.0), (outflow, 1.0)])]
     else:
-        combined = solve_logged(op, [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)], f"psi_{name}", log)
-        basal = ot = combined
-        g = grads.nodal(combined, mask)
-    op.release()
-    return w_c, basal, ot, combined, g, time.perf_counter() - t
+        problems += [(f"psi_{name}", [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)])]
+    return problems
 
 
-def _concurrently(tasks: list, parallel: bool) -> list:
-    """Results of the zero-argument callables ``tasks``, on two threads when ``parallel`` (in order)."""
+def _combine(p: FiberParams, grads: GradientOperator, mask: np.ndarray, solved: list[np.ndarray]) -> tuple:
+    """w (clipped), Ψ_basal, Ψ_OT, Ψ and nodal ∇Ψ (Eq. 1) of one ventricle from its solved fields."""
+    w_c = np.clip(solved[0], 0.0, 1.0)
+    if p.longitudinal.mode == "paper":
+        basal, ot = solved[1], solved[2]
+        g = w_c[:, None] * grads.nodal(basal, mask) + (1 - w_c[:, None]) * grads.nodal(ot, mask)
+        return w_c, basal, ot, w_c * basal + (1 - w_c) * ot, g
+    combined = solved[1]
+    return w_c, combined, combined, combined, grads.nodal(combined, mask)
+
+
+class _Done:
+    """A finished result with a future's ``result()`` (the one-thread path)."""
+
+    def __init__(self, value) -> None:
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+@contextmanager
+def _workers(parallel: bool) -> Iterator:
+    """``submit(fn) -> future``: on two threads when ``parallel``, else run at once (in call order)."""
     if not parallel:
-        return [task() for task in tasks]
+        yield lambda fn: _Done(fn())
+        return
     # BLAS limited to one thread here, once for both threads: the solvers' own per-solve limits would
     # otherwise save and restore each other's setting (BLAS threads change the rounding of CG's dots)
     with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(2, thread_name_prefix="otrbm-fields") as pool:
-        return [f.result() for f in [pool.submit(task) for task in tasks]]
+        yield pool.submit
+
+
+def _timed_solve(op: LaplaceOperator, dirichlet: list, name: str) -> tuple[np.ndarray, list, float]:
+    """``solve_logged`` with its own log and the wall time it took."""
+    t0, log = time.perf_counter(), []
+    values = solve_logged(op, dirichlet, name, log)
+    return values, log, time.perf_counter() - t0
 
 
 def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: LaplaceOperator,
-                  tet_ventricle: np.ndarray, node_v: np.ndarray, interface_nodes: np.ndarray, sigma_task,
+                  tet_ventricle: np.ndarray, node_v: np.ndarray, interface_nodes: np.ndarray, sigma_problem,
                   log: list, timings: dict) -> tuple[dict, np.ndarray]:
-    """Step 2 per ventricle (zero flux across the interface), and ``sigma_task`` (step 3) beside it.
+    """Step 2 per ventricle (zero flux across the interface), and σ (step 3, ``sigma_problem``) beside it.
 
-    The two ventricles' solves and σ are independent: with ``solver.threads = 2`` (the default), two
-    or more cores and the serial backend they run on two threads (scipy's and pyamg's kernels release
-    the GIL); the results are the same bit for bit as one after the other.
+    The seven solves are independent: with ``solver.threads = 2`` (the default), two or more cores and
+    the serial backend they run as separate tasks on two threads, σ first (it needs only the whole-mesh
+    operator, so it runs while the ventricles' matrices are assembled), then the larger LV's before the
+    RV's; the nodal gradients of each ventricle are taken on this thread once its solves are done.
+    scipy's kernels and the compiled smoother release the GIL. The results are the same bit for bit as
+    one after the other, and the log keeps the one-thread order.
     """
     pts, tets, n = mesh.points, mesh.tets, mesh.n_points
     tol, method = p.solver.tol, p.solver.method
     shared = (grads.G, grads.volumes)
     masks = [tet_ventricle == v for v in (LV, RV)]
-    lv_op = LaplaceOperator(pts, tets, tet_mask=masks[LV], solver=method, tol=tol, gradients=shared)
-    # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
-    rv_op = LaplaceOperator(pts, tets, tet_mask=masks[RV], solver=method, tol=tol, gradients=shared,
-                            matrix=(op_all.K - lv_op.K).tocsr())
-    logs: list[list] = [[], [], []]
-    tasks = [lambda v=v, o=o: _ventricle(mesh, p, grads, o, v, masks[v], logs[v])
-             for v, o in ((LV, lv_op), (RV, rv_op))]
     threads = min(p.solver.threads, os.cpu_count() or 1)
-    parallel = threads > 1 and "petsc" not in (lv_op.backend, op_all.backend)
-    *per_v, (sigma, sigma_s) = _concurrently([*tasks, lambda: sigma_task(logs[2])], parallel)
-    for part in logs:
-        log.extend(part)
+    parallel = threads > 1 and op_all.backend != "petsc"
+    with _workers(parallel) as submit:
+        sigma_job = submit(lambda: _timed_solve(op_all, sigma_problem, "sigma"))
+        lv_op = LaplaceOperator(pts, tets, tet_mask=masks[LV], solver=method, tol=tol, gradients=shared)
+        # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
+        rv_op = LaplaceOperator(pts, tets, tet_mask=masks[RV], solver=method, tol=tol, gradients=shared,
+                                matrix=(op_all.K - lv_op.K).tocsr())
+        jobs = {v: [submit(lambda o=o, d=d, f=f: _timed_solve(o, d, f)) for f, d in _ventricle_solves(mesh, p, o, v)]
+                for v, o in ((LV, lv_op), (RV, rv_op))}
+        per_v = {}
+        for v, o in ((LV, lv_op), (RV, rv_op)):
+            done = [job.result() for job in jobs[v]]
+            o.release()
+            t0 = time.perf_counter()
+            per_v[v] = _combine(p, grads, masks[v], [values for values, _, _ in done])
+            timings[f"fields_{_NAMES[v].lower()}"] = sum(s for _, _, s in done) + time.perf_counter() - t0
+            for _, entries, _ in done:
+                log.extend(entries)
+        sigma, sigma_log, sigma_s = sigma_job.result()
+    op_all.release()
+    log.extend(sigma_log)
     psi_basal, psi_ot, psi, w = (np.zeros(n) for _ in range(4))
     grad_psi = np.zeros((n, 3))
     i_grad = np.zeros((2, len(interface_nodes), 3))
     i_w = np.zeros((2, len(interface_nodes)))
-    for v, (w_c, basal, ot, combined, g, seconds) in zip((LV, RV), per_v):
+    for v, (w_c, basal, ot, combined, g) in per_v.items():
         own = node_v == v
         psi_basal[own], psi_ot[own], psi[own], w[own] = basal[own], ot[own], combined[own], w_c[own]
         grad_psi[own] = g[own]
         i_grad[v], i_w[v] = g[interface_nodes], w_c[interface_nodes]
-        timings[f"fields_{_NAMES[v].lower()}"] = seconds
     timings["sigma"] = sigma_s
     return {"psi_basal": psi_basal, "psi_ot": psi_ot, "psi": psi, "w": w, "grad_psi": grad_psi, "i_grad": i_grad,
-            "i_w": i_w}, sigma
+            "i_w": i_w}, np.clip(sigma, 0.0, 1.0)
 
 
 def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
@@ -301,17 +339,10 @@ def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
     interface_nodes = np.unique(interface_faces)
     timings["ventricles"] = time.perf_counter() - t
 
-    endo = [(mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)]
-
-    def sigma_task(sigma_log: list) -> tuple[np.ndarray, float]:
-        t0 = time.perf_counter()
-        sigma = np.clip(solve_logged(op_all, [(interface_nodes, 1.0), *endo], "sigma", sigma_log), 0.0, 1.0)
-        op_all.release()
-        return sigma, time.perf_counter() - t0
-
+    sigma_problem = [(interface_nodes, 1.0), (mesh.nodes("lv_endo"), 0.0), (mesh.nodes("rv_endo"), 0.0)]
     t = time.perf_counter()
-    lon, sigma = _longitudinal(mesh, p, grads, op_all, tet_ventricle, node_v, interface_nodes, sigma_task, log,
-                               timings)
+    lon, sigma = _longitudinal(mesh, p, grads, op_all, tet_ventricle, node_v, interface_nodes, sigma_problem,
+                               log, timings)
     timings["longitudinal_and_sigma"] = time.perf_counter() - t
     t = time.perf_counter()
     grad_phi = grads.nodal(phi)
