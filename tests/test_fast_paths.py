@@ -114,7 +114,7 @@ def test_compiled_sweep_is_pyamgs_gauss_seidel_bit_for_bit_and_the_cycle_uses_it
     m = box(8)
     A = solvers._single(stiffness(m.points, m.tets) + sp.identity(m.n_points) * 1e-2)
     b = np.random.default_rng(2).standard_normal(m.n_points).astype(np.float32)
-    kernel, arrays = solvers._smoother()
+    kernel, arrays = solvers._smoother(solvers.COMPILED_SWEEP_MIN)
     assert kernel is sweep
     ours, theirs = np.zeros_like(b), np.zeros_like(b)
     for start, stop, step in ((0, m.n_points, 1), (m.n_points - 1, -1, -1)) * 2:
@@ -138,9 +138,11 @@ def test_vcycle_without_numba_falls_back_to_pyamgs_sweep_with_the_same_result(mo
     ml = pyamg.smoothed_aggregation_solver(K[free][:, free].tocsr(), max_coarse=20, smooth=None,
                                            improve_candidates=None)
     b = np.random.default_rng(3).standard_normal(len(free))
+    monkeypatch.setattr(solvers, "COMPILED_SWEEP_MIN", 0)  # the compiled sweep on this small hierarchy too
+    assert solvers._smoother(len(free))[0] is not pyamg.amg_core.gauss_seidel
     compiled = vcycle(ml) @ b
     monkeypatch.setitem(sys.modules, "otrbm.fields.relax_kernel", None)  # `import` now raises ImportError
-    assert solvers._smoother()[0] is pyamg.amg_core.gauss_seidel
+    assert solvers._smoother(len(free))[0] is pyamg.amg_core.gauss_seidel
     assert np.array_equal(vcycle(ml) @ b, compiled)
 
 

@@ -12,6 +12,7 @@ petsc4py, :mod:`otrbm.fields.petsc_backend`): asked for with ``method="petsc"`` 
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,6 +29,8 @@ from ..errors import SolverError
 DIRECT_LIMIT = 6000
 #: largest coarsest AMG level (exact sparse LU there)
 COARSEST = 30_000
+#: from this many unknowns the AMG cycle sweeps with the compiled, GIL-free kernel (when numba is installed)
+COMPILED_SWEEP_MIN = 100_000
 #: linear-algebra backends: serial scipy/pyamg, or PETSc over MPI ranks
 BACKEND_NAMES = ("scipy", "petsc")
 _ACTIVE = ["scipy"]  # a stack: use_backend() pushes
@@ -171,10 +174,11 @@ def vcycle(ml) -> spla.LinearOperator:
     (15, 19, 23), final residuals equal to 4 digits, solution within 3e-13 of the float64
     cycle's, CG 0.147 → 0.131 s.
 
-    The sweeps are :func:`otrbm.fields.relax_kernel.sweep` when numba is installed (pyamg's kernel,
-    bit for bit, but without the GIL, so concurrent solves on two threads overlap), else pyamg's.
+    The sweeps are :func:`otrbm.fields.relax_kernel.sweep` (pyamg's kernel, bit for bit, but without
+    the GIL, so concurrent solves on two threads overlap) on hierarchies of at least
+    :data:`COMPILED_SWEEP_MIN` unknowns when numba is installed, else pyamg's (see :func:`_smoother`).
     """
-    gauss_seidel, smoothed = _smoother()
+    gauss_seidel, smoothed = _smoother(ml.levels[0].A.shape[0])
     levels = [(_single(lv.A), _single(lv.P), _single(lv.R)) for lv in ml.levels[:-1]]
     sweeps = [smoothed(A) for A, _, _ in levels]
     lu = spd_lu(_single(ml.levels[-1].A))
@@ -201,17 +205,28 @@ def vcycle(ml) -> spla.LinearOperator:
     return spla.LinearOperator((n0, n0), matvec=apply, dtype=np.float64)
 
 
-def _smoother():
-    """``(gauss_seidel, arrays)``: the sweep kernel (numba's without the GIL if installed, else pyamg's)
-    and ``arrays(A)``, the ``(indptr, indices, data)`` it takes (unsigned index views for numba: with
-    signed indices its bounds wrap-around check makes the sweep 1.5x slower, measured)."""
-    try:
-        from .relax_kernel import sweep
-    except ImportError:  # numba is an optional extra (otrbm[fast])
-        from pyamg.amg_core import gauss_seidel
+def _smoother(n: int):
+    """``(gauss_seidel, arrays)`` for a hierarchy of ``n`` unknowns: the sweep kernel and ``arrays(A)``, the
+    ``(indptr, indices, data)`` it takes (unsigned index views for numba: with signed indices its bounds
+    wrap-around check makes the sweep 1.5x slower, measured).
 
-        return gauss_seidel, lambda A: (A.indptr, A.indices, A.data)
-    return sweep, lambda A: (A.indptr.view(f"u{A.indptr.itemsize}"), A.indices.view(f"u{A.indices.itemsize}"), A.data)
+    numba's sweep runs as fast as pyamg's on one thread; it gains only where two solves overlap, and both
+    then share the memory bandwidth (the sweeps are memory-bound). Measured on the OT-RBM with two threads,
+    warm: 81 k nodes 2.73 → 2.62 s, 248 k 9.2 → 8.8 s, 938 k 49.5 → 46.0 s. Loading numba and its
+    compiled code costs ~0.5 s once per process, more than it gains below ~100 k unknowns per solve, so
+    smaller hierarchies use pyamg's sweep unless the compiled one is already loaded.
+    """
+    if n >= COMPILED_SWEEP_MIN or "otrbm.fields.relax_kernel" in sys.modules:
+        try:
+            from .relax_kernel import sweep
+        except ImportError:  # numba is an optional extra (otrbm[fast])
+            pass
+        else:
+            return sweep, lambda A: (A.indptr.view(f"u{A.indptr.itemsize}"), A.indices.view(f"u{A.indices.itemsize}"),
+                                     A.data)
+    from pyamg.amg_core import gauss_seidel
+
+    return gauss_seidel, lambda A: (A.indptr, A.indices, A.data)
 
 
 def _jacobi_cg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
