@@ -88,8 +88,9 @@ def _in_daemon(queue):
     queue.put(run_in_child(os.getpid, (), seconds=60))
 
 
-def test_a_daemonic_process_runs_the_function_itself():
-    """Daemonic processes (Dask workers) may not start children: the function then runs in place."""
+def test_a_daemonic_process_gets_the_budget_too():
+    """Daemonic processes (Dask workers) may not start multiprocessing children; the budget's child is a plain
+    process, so it runs there as well."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
@@ -98,4 +99,24 @@ def test_a_daemonic_process_runs_the_function_itself():
     p.start()
     pid = queue.get(timeout=60)
     p.join(30)
-    assert pid == p.pid
+    assert pid not in (p.pid, os.getpid())
+
+
+def test_a_script_without_a_main_guard_runs_once(tmp_path):
+    """A user's script calling the mesher at top level (no ``if __name__ == "__main__":``) is not run again in the
+    child, as multiprocessing's spawn would (it re-imports ``__main__``)."""
+    import subprocess
+    import sys
+
+    log = tmp_path / "runs.txt"
+    script = tmp_path / "user_script.py"
+    script.write_text(
+        "import os\n"
+        "from otrbm.meshing.budget import run_in_child\n"
+        f"open({str(log)!r}, 'a').write('ran\\n')\n"
+        "print('child pid', run_in_child(os.getpid, (), seconds=60) != os.getpid())\n"
+    )
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "child pid True"
+    assert log.read_text() == "ran\n"

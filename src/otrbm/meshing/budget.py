@@ -2,7 +2,7 @@
 
 gmsh is C++: a crash (segmentation fault, abort) takes the interpreter with it, and a
 pathological surface can keep it busy for hours. :func:`run_in_child` runs a function in a
-fresh (spawned) process, so that a crash, a kill by the kernel's out-of-memory handler, a
+fresh Python process, so that a crash, a kill by the kernel's out-of-memory handler, a
 memory budget exceeded or a time budget exceeded each becomes a clear
 :class:`~otrbm.errors.MeshError` in the caller, which keeps running; the child is killed
 when the caller is interrupted. otrbm's own errors raised in the child are raised again in
@@ -15,9 +15,11 @@ process, as before).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
+import pickle
 import signal
+import subprocess
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -49,36 +51,35 @@ def budget_from_env(default_seconds: float) -> tuple[float, float | None]:
 
 def run_in_child(fn: Callable[..., Any], args: tuple, *, seconds: float, memory_gb: float | None = None,
                  what: str = "gmsh") -> Any:
-    """``fn(*args)`` in a spawned child process within ``seconds`` (wall) and ``memory_gb`` (address space).
+    """``fn(*args)`` in a fresh Python process within ``seconds`` (wall) and ``memory_gb`` (address space).
 
     ``fn`` and ``args`` must be picklable (a module-level function, arrays). Raises
     :class:`MeshError` naming ``what`` when the child crashes, is killed, or runs out of
-    either budget; re-raises otrbm's errors from the child. In a daemonic process (a Dask
-    worker), which may not start children, ``fn`` runs in this process without a budget.
+    either budget; re-raises otrbm's errors from the child.
+
+    The child is a plain ``python -c`` process that imports only ``fn``'s module (not
+    multiprocessing's "spawn", which imports the caller's ``__main__`` again: a user's script
+    without an ``if __name__ == "__main__":`` guard then ran a second time inside the child,
+    or stopped with multiprocessing's bootstrapping error). So it works the same from a
+    script, a notebook and a daemonic process (a Dask worker).
     """
-    if mp.current_process().daemon:  # e.g. a Dask worker: daemonic processes may not start children
-        return fn(*args)
-    ctx = mp.get_context("spawn")
-    receive, send = ctx.Pipe(duplex=False)
-    limit = None if memory_gb is None else int(memory_gb * 2**30)
-    child = ctx.Process(target=_child, args=(send, fn, args, limit), daemon=True, name=f"otrbm-{what}")
-    child.start()
-    send.close()
+    request = pickle.dumps((fn, args, None if memory_gb is None else int(memory_gb * 2**30)), protocol=5)
+    child = subprocess.Popen([sys.executable, "-c", _BOOT], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     try:
-        if not receive.poll(seconds):
+        try:
+            out, _ = child.communicate(pickle.dumps(sys.path) + request, timeout=seconds)
+        except subprocess.TimeoutExpired:
             raise MeshError(f"{what} did not finish within its time budget of {seconds:g} s and was stopped. "
                             f"Fix: check the surface (near-touching walls, a shape far from a heart), try "
-                            f"another size, or raise the budget with {ENV_SECONDS}=<seconds>")
-        try:
-            status, payload = receive.recv()
-        except EOFError:
-            child.join(10)
-            raise MeshError(_crash_message(what, child.exitcode, memory_gb)) from None
+                            f"another size, or raise the budget with {ENV_SECONDS}=<seconds>") from None
     finally:
-        if child.is_alive():
+        if child.poll() is None:  # a budget ran out, or the caller was interrupted
             child.kill()
-        child.join(10)
-        receive.close()
+            child.wait(10)
+    try:
+        status, payload = pickle.loads(out)
+    except Exception:  # nothing (or not all) came back: the child died
+        raise MeshError(_crash_message(what, child.returncode, memory_gb)) from None
     if status == "ok":
         return payload
     name, message = payload
@@ -89,6 +90,11 @@ def run_in_child(fn: Callable[..., Any], args: tuple, *, seconds: float, memory_
         raise MeshError(f"{what} ran out of memory" + (f" (budget {memory_gb:g} GB)" if memory_gb else "")
                         + f". Fix: use a larger size, or raise {ENV_MEMORY_GB}")
     raise MeshError(f"{what} failed: {name}: {message}")
+
+
+#: the child's program: the caller's import path (first pickle on stdin), then :func:`_serve`
+_BOOT = ("import pickle, sys; sys.path[:0] = [p for p in pickle.load(sys.stdin.buffer) if p not in sys.path]; "
+         "from otrbm.meshing.budget import _serve; _serve()")
 
 
 def _otrbm_errors() -> dict[str, type[OtrbmError]]:
@@ -114,8 +120,12 @@ def _crash_message(what: str, exitcode: int | None, memory_gb: float | None) -> 
             f"tetrahedra), free memory, check the surface for near-touching walls, or set {ENV_MEMORY_GB}")
 
 
-def _child(conn, fn: Callable[..., Any], args: tuple, limit: int | None) -> None:
-    """The child's side: set the memory budget, run ``fn``, send ``("ok", result)`` or ``("error", (type, msg))``."""
+def _serve() -> None:
+    """The child's side: read ``(fn, args, memory limit)`` from stdin, set the limit, run ``fn``, write
+    ``("ok", result)`` or ``("error", (type, message))`` to stdout (what ``fn`` prints goes to stderr)."""
+    fn, args, limit = pickle.load(sys.stdin.buffer)
+    reply = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # gmsh and friends may print: keep stdout for the reply
     if limit is not None:
         import resource
 
@@ -124,7 +134,5 @@ def _child(conn, fn: Callable[..., Any], args: tuple, limit: int | None) -> None
         result = ("ok", fn(*args))
     except BaseException as exc:  # everything goes back to the caller, which decides
         result = ("error", (type(exc).__name__, str(exc)))
-    try:
-        conn.send(result)
-    finally:
-        conn.close()
+    with reply:
+        pickle.dump(result, reply, protocol=5)
