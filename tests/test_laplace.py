@@ -117,6 +117,11 @@ def test_amg_hierarchy_is_reused_for_the_same_dirichlet_set():
     op.solve([(endo, 0.0), (m.nodes("mv"), 1.0)])
     assert len(op._cache) == 2
     assert a.iterations > 0 and a.residual < 1e-9 and a.method == "cg+amg"
+    # keep=False: the same solution, and the set-up is not held (memory) nor found by the next solve
+    fresh = LaplaceOperator(m.points, m.tets, solver="amg")
+    c = fresh.solve([(endo, 0.0), (epi, 1.0)], keep=False)
+    assert np.array_equal(c.values, a.values) and len(fresh._cache) == 0
+    assert fresh.solve([(endo, 0.0), (epi, 1.0)]).iterations == c.iterations and len(fresh._cache) == 1
 
 
 def test_transmural_shell_field_is_monotone_between_surfaces():

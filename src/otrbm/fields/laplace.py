@@ -237,7 +237,7 @@ class LaplaceOperator:
                 "in every part, or remove the disconnected pieces (`otrbm check` lists components)"
             )
 
-    def _prepare(self, fixed: np.ndarray):
+    def _prepare(self, fixed: np.ndarray, keep: bool = True):
         key = hashlib.blake2b(fixed.tobytes(), digest_size=16).digest()
         if key not in self._cache:
             t0 = time.perf_counter()
@@ -250,12 +250,17 @@ class LaplaceOperator:
             Kf, Kfd = _columns(rows, free, self.n), _columns(rows, fixed, self.n)
             self._require_anchored(fixed)
             solve, method = make_solver(Kf, self.solver, self.tol)
-            self._cache[key] = (free, Kfd, Kf, solve, method)
             self.setup_seconds += time.perf_counter() - t0
+            if not keep:
+                return free, Kfd, Kf, solve, method
+            self._cache[key] = (free, Kfd, Kf, solve, method)
         return self._cache[key]
 
-    def solve(self, dirichlet: Dirichlet, fill: float = 0.0) -> LaplaceSolution:
+    def solve(self, dirichlet: Dirichlet, fill: float = 0.0, keep: bool = True) -> LaplaceSolution:
         """Solve ∇²u = 0 with ``dirichlet = [(nodes, value), ...]`` (later entries win on overlap).
+
+        ``keep``: cache the solver set-up (AMG hierarchy, factorisation) for later solves with the same
+        Dirichlet nodes; ``False`` drops it after this solve (memory, when no such solve follows).
 
         Every connected part of the (sub)domain needs at least one Dirichlet node,
         otherwise the problem is singular and :class:`SolverError` is raised.
@@ -275,8 +280,8 @@ class LaplaceOperator:
         rev_nodes = nodes_cat[::-1]
         fixed, first = np.unique(rev_nodes, return_index=True)
         fixed_vals = vals_cat[::-1][first]
-        keep = np.isin(fixed, self.domain_nodes, assume_unique=True)
-        fixed, fixed_vals = fixed[keep], fixed_vals[keep]
+        inside = np.isin(fixed, self.domain_nodes, assume_unique=True)
+        fixed, fixed_vals = fixed[inside], fixed_vals[inside]
         if len(fixed) == 0:
             raise LabelError("no Dirichlet node lies in this subdomain. Fix: check the labels of the subdomain")
         u = np.full(self.n, fill, dtype=np.float64)
@@ -286,7 +291,7 @@ class LaplaceOperator:
             u[self.domain_nodes] = u_dom
             self.setup_seconds = self._dist.stats.get("setup_s", 0.0)
             return self._checked(u, its, res, self._dist.method, secs)
-        free, Kfd, Kf, solve, method = self._prepare(fixed)
+        free, Kfd, Kf, solve, method = self._prepare(fixed, keep)
         u[fixed] = fixed_vals
         if len(free):
             info = solve(-(Kfd @ fixed_vals))
@@ -350,9 +355,11 @@ def solve_laplace(
     return LaplaceOperator(points, tets, tet_mask, solver, tol).solve(dirichlet)
 
 
-def solve_logged(op: LaplaceOperator, dirichlet: Dirichlet, name: str, log: list[dict]) -> np.ndarray:
-    """``op.solve(dirichlet).values``, appending field name, iterations, residual, method and seconds to ``log``."""
-    sol = op.solve(dirichlet)
+def solve_logged(op: LaplaceOperator, dirichlet: Dirichlet, name: str, log: list[dict], keep: bool = True
+                 ) -> np.ndarray:
+    """``op.solve(dirichlet, keep=keep).values``, appending field name, iterations, residual, method and seconds
+    to ``log``."""
+    sol = op.solve(dirichlet, keep=keep)
     log.append({"field": name, "iterations": sol.iterations, "residual": sol.residual,
                 "method": sol.method, "seconds": sol.seconds})
     return sol.values

@@ -190,20 +190,19 @@ def _dirichlet_sets(mesh: Mesh, v: int, domain: np.ndarray) -> tuple[np.ndarray,
     return out[0], out[1], out[2]
 
 
-def _ventricle_solves(mesh: Mesh, p: FiberParams, op: LaplaceOperator, v: int) -> list[tuple[str, list]]:
-    """One ventricle's Dirichlet problems on its operator ``op``: ``[(field name, dirichlet), ...]``
-    (w, then Ψ_basal and Ψ_OT, or the single Ψ)."""
+def _ventricle_jobs(mesh: Mesh, p: FiberParams, op: LaplaceOperator, v: int) -> list[list[tuple]]:
+    """One ventricle's Dirichlet problems on its operator ``op``, as independent jobs of
+    ``(field name, dirichlet, keep)``: w, Ψ_basal and Ψ_OT one job each (three node sets: no solver set-up
+    is kept), or w and the single Ψ in one job (the same node set: w's set-up is kept for Ψ)."""
     domain = np.zeros(mesh.n_points, dtype=bool)
     domain[op.domain_nodes] = True
     apex, inflow, outflow = _dirichlet_sets(mesh, v, domain)
     name = _NAMES[v].lower()
-    problems = [(f"w_{name}", [(apex, 1.0), (inflow, 1.0), (outflow, 0.0)])]
+    w = (f"w_{name}", [(apex, 1.0), (inflow, 1.0), (outflow, 0.0)])
     if p.longitudinal.mode == "paper":
-        problems += [(f"psi_basal_{name}", [(apex, 0.0), (inflow, 1.0)]),
-                     (f"psi_ot_{name}", [(apex, 0.0), (outflow, 1.0)])]
-    else:
-        problems += [(f"psi_{name}", [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)])]
-    return problems
+        return [[(*w, False)], [(f"psi_basal_{name}", [(apex, 0.0), (inflow, 1.0)], False)],
+                [(f"psi_ot_{name}", [(apex, 0.0), (outflow, 1.0)], False)]]
+    return [[(*w, True), (f"psi_{name}", [(apex, 0.0), (inflow, 1.0), (outflow, 1.0)], False)]]
 
 
 def _combine(p: FiberParams, grads: GradientOperator, mask: np.ndarray, solved: list[np.ndarray]) -> tuple:
@@ -239,10 +238,10 @@ def _workers(parallel: bool) -> Iterator:
         yield pool.submit
 
 
-def _timed_solve(op: LaplaceOperator, dirichlet: list, name: str) -> tuple[np.ndarray, list, float]:
-    """``solve_logged`` with its own log and the wall time it took."""
+def _timed_solves(op: LaplaceOperator, job: list[tuple]) -> tuple[list[np.ndarray], list, float]:
+    """The solves of one job, one after the other: their values, their log entries and the wall time."""
     t0, log = time.perf_counter(), []
-    values = solve_logged(op, dirichlet, name, log)
+    values = [solve_logged(op, dirichlet, name, log, keep=keep) for name, dirichlet, keep in job]
     return values, log, time.perf_counter() - t0
 
 
@@ -252,11 +251,11 @@ def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: L
     """Step 2 per ventricle (zero flux across the interface), and σ (step 3, ``sigma_problem``) beside it.
 
     The seven solves are independent: with ``solver.threads = 2`` (the default), two or more cores and
-    the serial backend they run as separate tasks on two threads, σ first (it needs only the whole-mesh
-    operator, so it runs while the ventricles' matrices are assembled), then the larger LV's before the
-    RV's; the nodal gradients of each ventricle are taken on this thread once its solves are done.
-    scipy's kernels and the compiled smoother release the GIL. The results are the same bit for bit as
-    one after the other, and the log keeps the one-thread order.
+    the serial backend they run as separate jobs on two threads, the LV's while the RV's matrix is made,
+    σ last (as before the split: its whole-mesh hierarchy is not held beside the ventricles'); each
+    ventricle's nodal gradients are taken on this thread once its solves are done. No set-up is kept
+    that no later solve reuses. scipy's kernels and the compiled smoother release the GIL. The results
+    are the same bit for bit as one after the other, and the log keeps the one-thread order.
     """
     pts, tets, n = mesh.points, mesh.tets, mesh.n_points
     tol, method = p.solver.tol, p.solver.method
@@ -265,24 +264,24 @@ def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: L
     threads = min(p.solver.threads, os.cpu_count() or 1)
     parallel = threads > 1 and op_all.backend != "petsc"
     with _workers(parallel) as submit:
-        sigma_job = submit(lambda: _timed_solve(op_all, sigma_problem, "sigma"))
         lv_op = LaplaceOperator(pts, tets, tet_mask=masks[LV], solver=method, tol=tol, gradients=shared)
+        jobs = {LV: [submit(lambda j=j: _timed_solves(lv_op, j)) for j in _ventricle_jobs(mesh, p, lv_op, LV)]}
         # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
         rv_op = LaplaceOperator(pts, tets, tet_mask=masks[RV], solver=method, tol=tol, gradients=shared,
                                 matrix=(op_all.K - lv_op.K).tocsr())
-        jobs = {v: [submit(lambda o=o, d=d, f=f: _timed_solve(o, d, f)) for f, d in _ventricle_solves(mesh, p, o, v)]
-                for v, o in ((LV, lv_op), (RV, rv_op))}
+        jobs[RV] = [submit(lambda j=j: _timed_solves(rv_op, j)) for j in _ventricle_jobs(mesh, p, rv_op, RV)]
+        sigma_job = submit(lambda: _timed_solves(op_all, [("sigma", sigma_problem, False)]))
         per_v = {}
         for v, o in ((LV, lv_op), (RV, rv_op)):
             done = [job.result() for job in jobs[v]]
             o.release()
             t0 = time.perf_counter()
-            per_v[v] = _combine(p, grads, masks[v], [values for values, _, _ in done])
+            per_v[v] = _combine(p, grads, masks[v], [x for values, _, _ in done for x in values])
             timings[f"fields_{_NAMES[v].lower()}"] = sum(s for _, _, s in done) + time.perf_counter() - t0
             for _, entries, _ in done:
                 log.extend(entries)
-        sigma, sigma_log, sigma_s = sigma_job.result()
-    op_all.release()
+        (sigma,), sigma_log, sigma_s = sigma_job.result()
+    op_all.release()  # the PETSc backend's set-up (the serial one kept none)
     log.extend(sigma_log)
     psi_basal, psi_ot, psi, w = (np.zeros(n) for _ in range(4))
     grad_psi = np.zeros((n, 3))
@@ -330,8 +329,8 @@ def solve_ot_fields(mesh: Mesh, params: FiberParams | None = None) -> OTFields:
         dir_phi += [(mesh.nodes(v), tp.phi_rv_endo) for v in ("tv", "pv")]
     dir_phi += [(mesh.nodes("epi"), tp.phi_epi), (mesh.nodes("lv_endo"), tp.phi_lv_endo),
                 (mesh.nodes("rv_endo"), tp.phi_rv_endo)]
-    phi = solve_logged(op_all, dir_phi, "phi", log)
-    op_all.release()  # σ uses other Dirichlet nodes: the Φ hierarchy is not needed again
+    phi = solve_logged(op_all, dir_phi, "phi", log, keep=False)  # σ uses other Dirichlet nodes
+    op_all.release()  # the PETSc backend's set-up
     timings["phi"] = time.perf_counter() - t
 
     t = time.perf_counter()
