@@ -251,10 +251,10 @@ def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: L
     """Step 2 per ventricle (zero flux across the interface), and σ (step 3, ``sigma_problem``) beside it.
 
     The seven solves are independent: with ``solver.threads = 2`` (the default), two or more cores and
-    the serial backend they run as separate jobs on two threads, the LV's while the RV's matrix is made,
-    σ last (as before the split: its whole-mesh hierarchy is not held beside the ventricles'); each
-    ventricle's nodal gradients are taken on this thread once its solves are done. No set-up is kept
-    that no later solve reuses. scipy's kernels and the compiled smoother release the GIL. The results
+    the serial backend they run as separate jobs on two threads, largest first: σ (the whole mesh; while
+    the ventricles' matrices are made), the LV's, the RV's. No set-up is kept that no later solve reuses,
+    so at most two hierarchies are alive at once. Each ventricle's nodal gradients are taken on this
+    thread once its solves are done. scipy's kernels and the compiled smoother release the GIL. The results
     are the same bit for bit as one after the other, and the log keeps the one-thread order.
     """
     pts, tets, n = mesh.points, mesh.tets, mesh.n_points
@@ -264,13 +264,13 @@ def _longitudinal(mesh: Mesh, p: FiberParams, grads: GradientOperator, op_all: L
     threads = min(p.solver.threads, os.cpu_count() or 1)
     parallel = threads > 1 and op_all.backend != "petsc"
     with _workers(parallel) as submit:
+        sigma_job = submit(lambda: _timed_solves(op_all, [("sigma", sigma_problem, False)]))
         lv_op = LaplaceOperator(pts, tets, tet_mask=masks[LV], solver=method, tol=tol, gradients=shared)
         jobs = {LV: [submit(lambda j=j: _timed_solves(lv_op, j)) for j in _ventricle_jobs(mesh, p, lv_op, LV)]}
         # stiffness is additive over tets: the RV matrix is the whole-mesh one minus the LV's
         rv_op = LaplaceOperator(pts, tets, tet_mask=masks[RV], solver=method, tol=tol, gradients=shared,
                                 matrix=(op_all.K - lv_op.K).tocsr())
         jobs[RV] = [submit(lambda j=j: _timed_solves(rv_op, j)) for j in _ventricle_jobs(mesh, p, rv_op, RV)]
-        sigma_job = submit(lambda: _timed_solves(op_all, [("sigma", sigma_problem, False)]))
         per_v = {}
         for v, o in ((LV, lv_op), (RV, rv_op)):
             done = [job.result() for job in jobs[v]]
