@@ -1,12 +1,13 @@
 """Compiled (numba) Gauss–Seidel sweeps for the AMG V-cycle, run without holding Python's GIL.
 
 pyamg's ``amg_core.gauss_seidel`` holds the GIL while it sweeps, so the OT-RBM's two concurrent
-threads (LV and RV fields, :mod:`otrbm.rules.ot_fields`) took turns in their smoothers: two threads
+threads (its field solves, :mod:`otrbm.rules.ot_fields`) took turns in their smoothers: two threads
 sweeping a matrix took as long as one after the other (measured). :func:`sweep` is the same loop, row
 by row in the same order with the same float32 arithmetic (off-diagonal sum left to right, then
 ``(b_i − sum) / a_ii``; no fast-math), so it gives the same iterates to the last bit (a test checks
-it), and it releases the GIL. Used by :func:`otrbm.fields.solvers.vcycle` when numba is installed;
-pyamg's kernel otherwise. Compiled code is cached on disk (``cache=True``).
+it), and it releases the GIL. Used by :func:`otrbm.fields.solvers.vcycle` on hierarchies of at least
+``COMPILED_SWEEP_MIN`` unknowns when numba is installed; pyamg's kernel otherwise. Compiled code is
+cached on disk (``cache=True``).
 """
 
 from __future__ import annotations
