@@ -2,7 +2,8 @@
 
 Cases (meshes are built once and cached in ``benchmarks/.cache``; building is not timed here):
 
-* ``patient-1.0mm``, ``patient-0.7mm``: the real biv-me patient (frame 0) tetrahedralised at 1.0 / 0.7 mm;
+* ``patient-1.0mm``, ``patient-0.7mm``: the real biv-me patient (frame 0) tetrahedralised at 1.0 / 0.7 mm
+  (``patient-0.7mm`` only with ``--cases``: building it is a long gmsh run);
 * ``heart-80k``: the built-in biventricle at 0.95 mm: 81 k nodes / 384 k tets, the paper's size;
 * ``heart-1.0mm``: the built-in biventricle at 1.0 mm (71 k nodes);
 * ``heart-1M``: the built-in biventricle at 0.8 mm, refined once uniformly (~1 M nodes).
@@ -38,6 +39,8 @@ CACHE = HERE / ".cache"
 RESULTS = HERE / "results"
 DATA = HERE.parents[1] / "shared" / "data" / "biv-me"
 CASES = ["heart-80k", "heart-1.0mm", "patient-1.0mm", "patient-0.7mm", "heart-1M"]
+#: the cases run without --cases (patient-0.7mm only on request: building it is a long gmsh run of its own)
+DEFAULT_CASES = ["heart-80k", "heart-1.0mm", "patient-1.0mm", "heart-1M"]
 
 
 def build(case: str):
@@ -175,7 +178,7 @@ def markdown(report: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--cases", default=",".join(DEFAULT_CASES), help=f"comma-separated, of {', '.join(CASES)}")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--threads", type=int, default=2, help="solver.threads (1: serial; results go to "
                     "fibers-threads1.json / .md)")
