@@ -259,3 +259,23 @@ def test_tet_faces_index_matches_find_faces_and_boundary_faces():
     faces, owner = index.boundary()
     ref_faces, ref_owner = boundary_faces(m.tets, m.n_points)
     assert np.array_equal(faces, ref_faces) and np.array_equal(owner, ref_owner)
+
+
+def test_face_lookups_past_the_positional_key_range():
+    """Past n³ ≥ 2⁶² (meshes of more than 1.66 M nodes) face keys are ranks: lookups must key query and
+    reference together (they used to be numbered apart, and found the wrong tets)."""
+    from conftest import shared_heart
+    from otrbm.mesh.topology import TetFaces, boundary_faces, find_faces, match_rows
+
+    m = shared_heart(3.0)
+    big = 2_000_000  # an upper bound of the node numbers, as a mesh of 2 M nodes would give
+    query = np.vstack([m.faces[::-1, ::-1], [[0, 1, 2]]])
+    for n in (m.n_points, big):
+        index = TetFaces(m.tets, n)
+        owner = index.find(query)
+        assert np.array_equal(owner, find_faces(m.tets, query, n))
+        assert np.array_equal(owner, TetFaces(m.tets, m.n_points).find(query))
+        assert all(set(f) <= set(m.tets[o]) for f, o in zip(query[:-1], owner[:-1]))
+        assert np.array_equal(index.boundary()[0], boundary_faces(m.tets, n)[0])
+        assert index.untagged(m.faces[5:]) == 5
+        assert np.array_equal(match_rows(m.faces[::-1], m.faces, n), np.arange(m.n_faces)[::-1])

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import LabelError, MeshError, fmt_mm
 from . import plausibility
 from .core import Mesh
-from .topology import TET_EDGES, TetFaces, match_rows, tet_components
+from .topology import TET_EDGES, TetFaces, tet_components
 
 #: tets whose normalised volume 6√2·V / l_rms³ (1 for a regular tet) is below this are degenerate
 DEGENERATE_QUALITY = 1e-6
@@ -141,8 +141,9 @@ def _check_tets(mesh: Mesh, rep: CheckReport, fix_orientation: bool) -> tuple[Me
     and the myocardial volume (mm³)."""
     p, t = mesh.points, mesh.tets
     vol, q = tet_measures(p, t)
-    st = np.sort(t, axis=1)
-    repeated = (st[:, 1:] == st[:, :-1]).any(axis=1)
+    repeated = np.zeros(len(t), dtype=bool)  # a node given twice (zero volume, whatever the coordinates)
+    for i, j in TET_EDGES:
+        repeated |= t[:, i] == t[:, j]
     degenerate = (q < DEGENERATE_QUALITY) | repeated
     if degenerate.any():
         k = int(np.flatnonzero(degenerate)[0])
@@ -222,11 +223,10 @@ def _check_faces(mesh: Mesh, rep: CheckReport, required_tags: tuple[str, ...] | 
                     f"{mesh.faces[k].tolist()} at {fmt_mm(p[mesh.faces[k]].mean(axis=0), 4)}. Fix: the surface labels "
                     "come from another mesh; re-export them with the volume mesh, or read the surface with "
                     "--surface so it is matched by position")
-        bfaces, _ = index.boundary()
-        untagged = match_rows(bfaces, mesh.faces, n) < 0
-        if untagged.any():
-            rep.add("untagged_faces", "warning", int(untagged.sum()),
-                    f"{int(untagged.sum())} of {len(bfaces)} boundary faces carry no tag (they get zero-flux "
+        untagged = index.untagged(mesh.faces)
+        if untagged:
+            rep.add("untagged_faces", "warning", untagged,
+                    f"{untagged} of {len(index.boundary_keys)} boundary faces carry no tag (they get zero-flux "
                     "conditions)")
     elif required_tags:
         rep.add("no_faces", "error", 0, "the mesh has no tagged boundary faces. Fix: label it (`otrbm label`) "

@@ -21,18 +21,35 @@ def row_keys(rows: np.ndarray, n: int) -> np.ndarray:
     """Unique int64 key per row of sorted small-int rows (order-independent).
 
     Rows are sorted along axis 1 first, so a face and its reversal get the same key.
-    ``n`` is an upper bound of the entries. Falls back to ``np.unique`` for very
-    large ``n`` where the positional encoding would overflow.
+    ``n`` is an upper bound of the entries. Where the positional encoding would overflow
+    (``n**k >= 2**62``: triangles of meshes past 1.66 M nodes) the keys number the distinct
+    rows of this array only: to compare the rows of two arrays use :func:`joint_row_keys`.
     """
-    s = np.sort(rows, axis=1).astype(np.int64)
-    k = s.shape[1]
+    return joint_row_keys(n, rows)[0]
+
+
+def joint_row_keys(n: int, *arrays: np.ndarray) -> list[np.ndarray]:
+    """int64 keys of the rows of several arrays on one numbering: rows with the same node set get the same key,
+    in whichever array. Positional (``(s0·n + s1)·n + s2`` of the sorted row) where that fits in 62 bits, else
+    the rank of the row among the distinct rows of all ``arrays`` (one lexicographic sort)."""
+    rows = [np.sort(a, axis=1).astype(np.int64) for a in arrays]
+    k = rows[0].shape[1]
     if float(n) ** k < 2**62:
-        key = s[:, 0]
-        for j in range(1, k):
-            key = key * n + s[:, j]
-        return key
-    _, inv = np.unique(s, axis=0, return_inverse=True)
-    return inv.reshape(-1).astype(np.int64)
+        keys = []
+        for s in rows:
+            key = s[:, 0]
+            for j in range(1, k):
+                key = key * n + s[:, j]
+            keys.append(key)
+        return keys
+    s = np.concatenate(rows)
+    order = np.lexsort(s.T[::-1])
+    ss = s[order]
+    new = np.ones(len(s), dtype=bool)
+    new[1:] = (ss[1:] != ss[:-1]).any(axis=1)
+    rank = np.empty(len(s), dtype=np.int64)
+    rank[order] = np.cumsum(new) - 1
+    return np.split(rank, np.cumsum([len(r) for r in rows])[:-1])
 
 
 def all_tet_faces(tets: np.ndarray) -> np.ndarray:
@@ -111,10 +128,9 @@ def match_rows(query: np.ndarray, reference: np.ndarray, n: int) -> np.ndarray:
     """Index into ``reference`` of a row with the same node set as each ``query`` row, or -1."""
     if len(query) == 0 or len(reference) == 0:
         return np.full(len(query), -1, dtype=np.int64)
-    keys = row_keys(reference, n)
+    keys, q = joint_row_keys(n, reference, query)
     order = np.argsort(keys, kind="stable")
     ks = keys[order]
-    q = row_keys(query, n)
     pos = np.minimum(np.searchsorted(ks, q), len(ks) - 1)
     return np.where(ks[pos] == q, order[pos], -1)
 
@@ -126,16 +142,17 @@ def find_faces(tets: np.ndarray, faces: np.ndarray, n_points: int) -> np.ndarray
 
 
 def tet_face_keys(tets: np.ndarray, n: int) -> np.ndarray | None:
-    """(4·M,) int64 keys of the faces of :func:`all_tet_faces` (order-independent), or None where
-    ``n³`` would overflow. Each tet is sorted once (not each of its four faces)."""
+    """(4·M,) int64 keys of the faces of :func:`all_tet_faces` (order-independent, as :func:`row_keys`), or None
+    where ``n³`` would overflow. Each face's sorted triple comes from its minimum, maximum and sum (no sort)."""
     if float(n) ** 3 >= 2**62:
         return None
-    perm = np.argsort(tets, axis=1)
-    s = np.take_along_axis(tets, perm, axis=1).astype(np.int64)
+    t = tets.astype(np.int64)
     keys = np.empty((len(tets), 4), dtype=np.int64)
-    for j in range(4):  # the face without the j-th smallest node is opposite the local vertex perm[:, j]
-        a, b, c = (s[:, k] for k in range(4) if k != j)
-        np.put_along_axis(keys, perm[:, j : j + 1], ((a * n + b) * n + c)[:, None], axis=1)
+    for j, (a, b, c) in enumerate(TET_FACES):  # face j is opposite local vertex j
+        x, y, z = t[:, a], t[:, b], t[:, c]
+        lo = np.minimum(np.minimum(x, y), z)
+        hi = np.maximum(np.maximum(x, y), z)
+        keys[:, j] = (lo * n + (x + y + z - lo - hi)) * n + hi
     return keys.reshape(-1)
 
 
@@ -143,48 +160,89 @@ class TetFaces:
     """The 4·M faces of ``tets`` keyed and sorted once, for several lookups.
 
     :meth:`find` is :func:`find_faces`, :meth:`boundary` is :func:`boundary_faces`, with the same results.
-    Only the keys are sorted (a value sort, 5–8x cheaper than the arg-sort of the keys); the faces a
-    query needs are then found by binary search of each key in the (small) query table.
+    Only the keys are sorted (a value sort, 5–8x cheaper than the arg-sort of the keys). The boundary
+    faces (keys seen once) are located once; a query is looked up among them first (tagged faces are
+    boundary faces) and only the rest among all faces.
     """
 
     def __init__(self, tets: np.ndarray, n_points: int):
         self.n = int(n_points)
-        self.faces = all_tet_faces(tets).reshape(-1, 3)
+        self.tets = tets
         keys = tet_face_keys(tets, self.n)
-        self.keys = row_keys(self.faces, self.n) if keys is None else keys
-        self.sorted = np.sort(self.keys)
-
-    def _first_face(self, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For sorted unique ``table`` keys: ``(keys found, lowest face index with that key)``."""
-        pos = np.minimum(np.searchsorted(table, self.keys), len(table) - 1)
-        hit = np.flatnonzero(table[pos] == self.keys)  # ascending face indices
-        found, first = np.unique(self.keys[hit], return_index=True)
-        return found, hit[first]
-
-    def find(self, faces: np.ndarray) -> np.ndarray:
-        """Index of a tetrahedron containing each of ``faces``, or -1 where none does (the lowest such tet)."""
-        if len(faces) == 0 or len(self.keys) == 0:
-            return np.full(len(faces), -1, dtype=np.int64)
-        q = row_keys(faces, self.n)
-        found, face = self._first_face(np.unique(q))
-        if len(found) == 0:
-            return np.full(len(faces), -1, dtype=np.int64)
-        pos = np.minimum(np.searchsorted(found, q), len(found) - 1)
-        return np.where(found[pos] == q, face[pos] // 4, -1)
-
-    def boundary(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(faces, owner)`` of the faces that belong to exactly one tetrahedron (as :func:`boundary_faces`)."""
-        k = self.sorted
+        self.positional = keys is not None  # else the keys are ranks, and queries are keyed with all faces again
+        self.keys = joint_row_keys(self.n, self.faces)[0] if keys is None else keys
+        k = np.sort(self.keys)
         new = np.ones(len(k), dtype=bool)
         new[1:] = k[1:] != k[:-1]
         start = np.flatnonzero(new)
         counts = np.diff(np.append(start, len(k)))
-        single = k[start[counts == 1]]
-        if len(single) == 0:
-            return self.faces[:0], np.zeros(0, dtype=np.int64)
-        pos = np.minimum(np.searchsorted(single, self.keys), len(single) - 1)
-        sel = np.flatnonzero(single[pos] == self.keys)
-        return self.faces[sel], sel // 4
+        #: sorted keys of the boundary faces (those of exactly one tet)
+        self.boundary_keys = k[start[counts == 1]]
+        self._boundary: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def faces(self) -> np.ndarray:
+        """(4·M, 3) all faces (:func:`all_tet_faces`), made on each access."""
+        return all_tet_faces(self.tets).reshape(-1, 3)
+
+    def _boundary_faces(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(face index of each boundary face, ascending; the position of its key in boundary_keys)``."""
+        if self._boundary is None:
+            single = self.boundary_keys
+            if len(single) == 0:
+                self._boundary = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+            else:
+                pos = np.minimum(np.searchsorted(single, self.keys), len(single) - 1)
+                sel = np.flatnonzero(single[pos] == self.keys)
+                self._boundary = sel, pos[sel]
+        return self._boundary
+
+    def _first_face(self, table: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For sorted unique ``table``: ``(keys found, lowest face index with that key)`` among all faces' ``keys``."""
+        pos = np.minimum(np.searchsorted(table, keys), len(table) - 1)
+        hit = np.flatnonzero(table[pos] == keys)  # ascending face indices
+        found, first = np.unique(keys[hit], return_index=True)
+        return found, hit[first]
+
+    def find(self, faces: np.ndarray) -> np.ndarray:
+        """Index of a tetrahedron containing each of ``faces``, or -1 where none does (the lowest such tet)."""
+        out = np.full(len(faces), -1, dtype=np.int64)
+        if len(faces) == 0 or len(self.keys) == 0:
+            return out
+        if not self.positional:
+            keys, q = joint_row_keys(self.n, self.faces, faces)
+            found, face = self._first_face(np.unique(q), keys)
+        else:
+            q = row_keys(faces, self.n)
+            single = self.boundary_keys
+            sel, at = self._boundary_faces()
+            if len(single):
+                face_of = np.empty(len(single), dtype=np.int64)
+                face_of[at] = sel
+                pos = np.minimum(np.searchsorted(single, q), len(single) - 1)
+                hit = single[pos] == q
+                out[hit] = face_of[pos[hit]] // 4
+                if hit.all():
+                    return out
+                q = np.where(hit, -1, q)  # the rest: interior faces, or no face
+            found, face = self._first_face(np.unique(q[q >= 0]), self.keys)
+        if len(found):
+            pos = np.minimum(np.searchsorted(found, q), len(found) - 1)
+            hit = found[pos] == q
+            out[hit] = face[pos[hit]] // 4
+        return out
+
+    def boundary(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(faces, owner)`` of the faces that belong to exactly one tetrahedron (as :func:`boundary_faces`)."""
+        sel, _ = self._boundary_faces()
+        owner = sel // 4
+        return self.tets[owner[:, None], TET_FACES[sel % 4]], owner
+
+    def untagged(self, faces: np.ndarray) -> int:
+        """How many boundary faces are none of ``faces`` (any orientation)."""
+        if not self.positional:
+            return int((match_rows(self.boundary()[0], faces, self.n) < 0).sum())
+        return int((~np.isin(self.boundary_keys, row_keys(faces, self.n))).sum())
 
 
 def unique_edges(tets: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MeshError
-from ..mesh.topology import row_keys
+from ..mesh.topology import match_rows
 from .heart_layout import HeartLayout
 
 
@@ -17,13 +17,10 @@ def face_entities(faces: np.ndarray, tri: np.ndarray, tri_entity: np.ndarray, n:
 
     ``n`` is the number of nodes. Raises :class:`MeshError` when a face matches no surface triangle.
     """
-    tri_keys = row_keys(tri, n)
-    order = np.argsort(tri_keys, kind="stable")
-    pos = np.minimum(np.searchsorted(tri_keys[order], row_keys(faces, n)), len(order) - 1)
-    hit = tri_keys[order][pos] == row_keys(faces, n)
-    if not hit.all():
-        raise MeshError(f"{int((~hit).sum())} boundary faces lie on no CAD surface. Fix: try another size")
-    return tri_entity[order[pos]]
+    hit = match_rows(faces, tri, n)
+    if (hit < 0).any():
+        raise MeshError(f"{int((hit < 0).sum())} boundary faces lie on no CAD surface. Fix: try another size")
+    return tri_entity[hit]
 
 
 def classify_faces(points: np.ndarray, faces: np.ndarray, entity: np.ndarray, s_lv: set[int], s_rv: set[int],
