@@ -53,10 +53,11 @@ MARKERS = {"base": ("mv", "tv"), "lv": ("lv_endo",), "rv": ("rv_endo",), "epi": 
 # ----------------------------------------------------------------------------- worker (runs with dolfin)
 def worker(inp: str, out: str) -> None:
     """Run ldrb on the mesh in ``inp`` (npz: points, tets, faces, face_marker, markers json, angles json)."""
+    import importlib
     import logging
 
+    importlib.import_module("h5py")  # before dolfin (a statement, so import sorting keeps it first): two HDF5 builds
     import dolfin as df
-    import h5py  # noqa: F401  (before dolfin: two HDF5 builds otherwise crash)
     import ldrb
 
     d = np.load(inp)
@@ -91,9 +92,12 @@ def worker(inp: str, out: str) -> None:
     system = ldrb.dolfin_ldrb(mesh=mesh, fiber_space="CG_1", ffun=ffun, markers=markers, log_level=logging.WARNING,
                               **angles)
     t_run = time.perf_counter() - t0
+    t0 = time.perf_counter()  # again, warm: numba's code compiled (or loaded from its cache), dolfin's forms built
+    ldrb.dolfin_ldrb(mesh=mesh, fiber_space="CG_1", ffun=ffun, markers=markers, log_level=logging.WARNING, **angles)
+    t_warm = time.perf_counter() - t0
     f = system.fiber.compute_vertex_values(mesh).reshape(3, -1).T
     s = system.sheet.compute_vertex_values(mesh).reshape(3, -1).T
-    np.savez(out, fiber=f, sheet=s, t_setup=t_setup, t_run=t_run)
+    np.savez(out, fiber=f, sheet=s, t_setup=t_setup, t_run=t_run, t_warm=t_warm)
 
 
 # ----------------------------------------------------------------------------- driver (runs with otrbm)
@@ -152,12 +156,15 @@ def run_case(case: str, python: str) -> dict:
             raise RuntimeError(f"ldrb worker failed:\n{r.stderr[-3000:]}")
         res = np.load(tmp / "out.npz")
         f_ldrb = res["fiber"]
-        t_ldrb, t_ldrb_setup = float(res["t_run"]), float(res["t_setup"])
+        t_ldrb, t_ldrb_warm, t_ldrb_setup = float(res["t_run"]), float(res["t_warm"]), float(res["t_setup"])
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     t0 = time.perf_counter()
-    ours = compute_bayer_fibers(mesh, params)
+    ours = compute_bayer_fibers(mesh, params)  # cold: the first call in this process (lazy imports included)
     t_ours = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    compute_bayer_fibers(mesh, params)
+    t_ours_warm = time.perf_counter() - t0
     ang = angle_difference(ours.fiber, f_ldrb)
     lv, d = ours.ventricle == 0, ours.depth
     groups = {"all": np.ones(len(ang), bool), "LV": lv, "RV": ~lv, "endo (depth<0.2)": d < 0.2,
@@ -165,19 +172,29 @@ def run_case(case: str, python: str) -> dict:
               "RV endo": ~lv & (d < 0.2)}
     return {"case": case, "nodes": mesh.n_points, "tets": mesh.n_tets,
             "angle_deg": {k: summary_stats(ang, m) for k, m in groups.items()},
-            "seconds": {"ours": t_ours, "ldrb": t_ldrb, "ldrb_mesh_setup": t_ldrb_setup,
-                        "ldrb_subprocess_wall": t_wall},
+            "seconds": {"ours": t_ours, "ours_warm": t_ours_warm, "ldrb": t_ldrb, "ldrb_warm": t_ldrb_warm,
+                        "ldrb_mesh_setup": t_ldrb_setup, "ldrb_subprocess_wall": t_wall},
+            "speedup": {"cold": t_ldrb / t_ours, "warm": t_ldrb_warm / t_ours_warm},
             "angles": angles, "markers": {g: list(t) for g, t in MARKERS.items()}}
 
 
 def markdown(doc: dict) -> str:
-    lines = ["# BY-RBM: otrbm vs Finsberg's ldrb", "", f"dolfin {doc['dolfin']}, python {doc['python']}", "",
-             "| case | nodes | group | mean | median | p95 | otrbm s | ldrb s (dolfin_ldrb call, incl. numba JIT) |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["# BY-RBM: otrbm vs Finsberg's ldrb", "", f"dolfin {doc['dolfin']}, python {doc['python']}; "
+             f"{doc.get('date', '')}, load average before {doc.get('load_average', '?')}", "",
+             "Times of one BY-RBM on the same mesh and angles, each side in its own process: *cold* is the first "
+             "call (otrbm: lazy imports, e.g. pyamg; ldrb: numba's compilation or its cache, dolfin's form "
+             "compilation), *warm* a second call on the same mesh. Speed-up = ldrb s / otrbm s.", "",
+             "| case | nodes | otrbm s cold / warm | ldrb s cold / warm | speed-up cold / warm (target ≥ 20) |",
+             "| --- | ---: | ---: | ---: | ---: |"]
+    for c in doc["cases"]:
+        t = c["seconds"]
+        lines.append(f"| {c['case']} | {c['nodes']} | {t['ours']:.2f} / {t['ours_warm']:.2f} | {t['ldrb']:.2f} / "
+                     f"{t['ldrb_warm']:.2f} | {c['speedup']['cold']:.1f} / {c['speedup']['warm']:.1f} |")
+    lines += ["", "Angle between the fibres, arccos|f_otrbm · f_ldrb| (degrees):", "",
+              "| case | group | mean | median | p95 |", "| --- | --- | ---: | ---: | ---: |"]
     for c in doc["cases"]:
         for g, s in c["angle_deg"].items():
-            lines.append(f"| {c['case']} | {c['nodes']} | {g} | {s['mean']:.2f} | {s['median']:.2f} | {s['p95']:.2f} | "
-                         f"{c['seconds']['ours']:.2f} | {c['seconds']['ldrb']:.2f} |")
+            lines.append(f"| {c['case']} | {g} | {s['mean']:.2f} | {s['median']:.2f} | {s['p95']:.2f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -187,19 +204,21 @@ def main() -> None:
         return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--python", help="Python with dolfin + ldrb (default: try /tmp/ldrbenv, /usr/bin/python3)")
-    ap.add_argument("--cases", default="heart-2mm,patient-2.5mm")
+    ap.add_argument("--cases", default="heart-2mm,heart-1mm,patient-2.5mm")
     args = ap.parse_args()
     python, version = find_python(args.python)
     if python is None:
         print(f"skipped: ldrb/dolfin not available ({version}). See the module docstring to set them up.")
         return
-    doc = {"python": python, "dolfin": version, "cases": []}
+    doc = {"python": python, "dolfin": version, "date": time.strftime("%Y-%m-%d %H:%M"),
+           "load_average": round(os.getloadavg()[0], 2), "cases": []}
     for case in args.cases.split(","):
         c = run_case(case, python)
         doc["cases"].append(c)
         a = c["angle_deg"]["all"]
         print(f"{case}: {c['nodes']} nodes, angle ours vs ldrb mean {a['mean']:.2f} p95 {a['p95']:.2f} deg; "
-              f"otrbm {c['seconds']['ours']:.2f} s, ldrb {c['seconds']['ldrb']:.2f} s", flush=True)
+              f"otrbm {c['seconds']['ours']:.2f} / {c['seconds']['ours_warm']:.2f} s, "
+              f"ldrb {c['seconds']['ldrb']:.2f} / {c['seconds']['ldrb_warm']:.2f} s (cold / warm)", flush=True)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "bayer_vs_ldrb.json").write_text(json.dumps(doc, indent=2))
     (RESULTS / "bayer_vs_ldrb.md").write_text(markdown(doc))
