@@ -184,5 +184,20 @@ def test_masked_nodal_average_matches_the_definition_and_ignores_values_outside(
     want[touched] /= wsum[touched, None]
     vals[~mask] = np.nan
     got = g.average(vals, mask)
-    assert np.allclose(got, want, atol=1e-12) and np.isfinite(got).all()
+    assert np.array_equal(got, want) and np.isfinite(got).all()  # summed in tet order: the definition, bit for bit
     assert not got[~touched].any()
+    assert np.array_equal(g.average(vals, np.flatnonzero(mask)), got)  # a mask given as tet indices
+    assert np.array_equal(g.average(vals[:, 1], mask), got[:, 1])
+
+
+def test_subdomain_stiffness_from_the_whole_meshs_gradients_equals_its_own():
+    """The LV/RV operators read the whole mesh's gradients chunk by chunk (tet_index), not a copy of the subset."""
+    from otrbm.fields.laplace import LaplaceOperator, gradient_components
+
+    m = box(5)
+    mask = m.points[m.tets].mean(axis=1)[:, 1] > 0.4
+    shared = gradient_components(m.points, m.tets)
+    own = stiffness(m.points, m.tets[mask])
+    for sel in (mask, np.flatnonzero(mask)):
+        K = LaplaceOperator(m.points, m.tets, tet_mask=sel, gradients=shared).K
+        assert (K != own).nnz == 0 and np.array_equal(K.indptr, own.indptr)

@@ -74,12 +74,14 @@ def _upper_entries(
     tets: np.ndarray,
     conductivity: np.ndarray | None,
     gradients: tuple[np.ndarray, np.ndarray] | None,
+    tet_index: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-tet edge entries ``vol · ∇φ_a · D ∇φ_b`` of the six edges and their (lo, hi) node pairs.
 
     Returns ``(lo, hi, values)``, each of length 6·M. Computed in chunks small enough
     to stay in cache: the chained element-wise products then run 2–4x faster than on
-    whole-mesh arrays (measured at 0.4 M and 5 M tets).
+    whole-mesh arrays (measured at 0.4 M and 5 M tets). ``tet_index``: ``gradients`` are a larger
+    mesh's, and tet ``j`` of ``tets`` is their tet ``tet_index[j]`` (taken chunk by chunk, not copied whole).
     """
     n, m = len(points), len(tets)
     idx = np.int32 if n < 2**31 - 1 else np.int64
@@ -88,7 +90,8 @@ def _upper_entries(
     for s in range(0, m, _CACHE_CHUNK):
         e = slice(s, s + _CACHE_CHUNK)
         t = tets[e]
-        G, vol = gradient_components(points, t) if gradients is None else (gradients[0][:, e], gradients[1][e])
+        rows = e if tet_index is None else tet_index[e]
+        G, vol = gradient_components(points, t) if gradients is None else (gradients[0][:, rows], gradients[1][rows])
         d = None if D is None else D[e]
         for q, (a, b) in enumerate(TET_EDGES):
             np.minimum(t[:, a], t[:, b], out=lo[e, q], casting="unsafe")
@@ -108,6 +111,7 @@ def stiffness(
     tets: np.ndarray,
     conductivity: np.ndarray | None = None,
     gradients: tuple[np.ndarray, np.ndarray] | None = None,
+    tet_index: np.ndarray | None = None,
 ) -> sp.csr_matrix:
     """Assemble the P1 stiffness matrix (N × N CSR, N = len(points)).
 
@@ -115,10 +119,11 @@ def stiffness(
     D (mm²/ms or dimensionless); the matrix is then ∫ ∇φ_i·D∇φ_j. Off-diagonal
     entries are summed per edge; the diagonal is minus the row sum, so rows sum
     to zero exactly. Rows of nodes not referenced by ``tets`` are empty.
-    ``gradients`` optionally passes ``gradient_components(points, tets)`` already computed.
+    ``gradients`` optionally passes ``gradient_components(points, tets)`` already computed (or those of a larger
+    mesh whose tets ``tet_index`` are ``tets``).
     """
     n = len(points)
-    lo, hi, v = _upper_entries(points, tets, conductivity, gradients)
+    lo, hi, v = _upper_entries(points, tets, conductivity, gradients, tet_index)
     upper = sp.coo_matrix((v, (lo, hi)), shape=(n, n)).tocsr()  # sums duplicate edges
     del lo, hi, v
     off = (upper + upper.T).tocsr()
@@ -248,6 +253,7 @@ class LaplaceOperator:
             free = np.flatnonzero(in_domain & ~is_fixed)
             rows = self.K[free]
             Kf, Kfd = _columns(rows, free, self.n), _columns(rows, fixed, self.n)
+            del rows  # not held through the solver set-up (a matrix-sized copy; 1 M nodes: 0.18 GB)
             self._require_anchored(fixed)
             solve, method = make_solver(Kf, self.solver, self.tol)
             self.setup_seconds += time.perf_counter() - t0
@@ -329,9 +335,10 @@ def _subdomain_stiffness(points, tets, tet_mask, cond, gradients, sub=None) -> s
     """:func:`stiffness` of the tets ``tet_mask`` selects (``cond`` already selected)."""
     if tet_mask is None:
         return stiffness(points, tets, cond, gradients)
-    if gradients is not None:
-        gradients = (gradients[0][:, tet_mask], gradients[1][tet_mask])
-    return stiffness(points, tets[tet_mask] if sub is None else sub, cond, gradients)
+    index = None
+    if gradients is not None:  # the whole mesh's gradients, read chunk by chunk (a copy of the subset: ~50 B/tet)
+        index = np.flatnonzero(tet_mask) if np.asarray(tet_mask).dtype == bool else np.asarray(tet_mask)
+    return stiffness(points, tets[tet_mask] if sub is None else sub, cond, gradients, index)
 
 
 def _petsc_operator(points: np.ndarray, sub: np.ndarray, cond, domain: np.ndarray, tol: float):
