@@ -14,7 +14,8 @@ their median and ``warm_runs_s`` lists them (the machine's run-to-run noise is a
 ``total_s`` is the first call. Each case also times, in the same process, one AMG-CG Laplace solve on
 the same mesh (Φ's Dirichlet problem; assembly, set-up and solve, tol 1e-8, median of 3):
 ``ratio_to_one_laplace`` = ``total_s`` / that (issue 15's target ≤ 2.2). Below 300 k nodes the CLI
-is timed end to end (``otrbm fibers IN -o OUT -q``, process start to exit, median of 3) with the
+is timed end to end (``otrbm fibers IN -o OUT -q``, process start to exit, median of 3 after an untimed
+run that writes the bytecode cache) with the
 input and output ``.vtu`` in each encoding (``OTRBM_VTU_COMPRESSION``): ``cli_s`` and
 ``cli_ratio`` = ``cli_s`` / ``total_s`` (target ≤ 1.3); and ``otrbm --help`` (median of 5).
 Writes ``benchmarks/results/fibers.json`` and ``.md``. Targets (2 cores): ≤ 3 s at 80 k nodes,
@@ -125,9 +126,18 @@ def one_laplace_s(mesh, repeats: int = 3) -> float:
     return float(np.median(times))
 
 
+def _user_env(**extra: str) -> dict:
+    """The environment of the timed commands: this one, but with Python's bytecode cache on (a sandbox's
+    ``PYTHONDONTWRITEBYTECODE=1`` recompiles otrbm's modules in every process: 0.1-0.3 s; a user's install
+    caches them)."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return {**env, **extra}
+
+
 def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
     """``otrbm fibers`` end to end per ``.vtu`` encoding (input written in it; median wall of ``repeats``)."""
-    import os
     import statistics
     import tempfile
 
@@ -140,7 +150,9 @@ def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
         for enc in encodings:
             src = Path(tmp) / f"in-{enc}.vtu"
             write_mesh(mesh, src, compression=enc)
-            env = dict(os.environ, OTRBM_VTU_COMPRESSION=enc)
+            env = _user_env(OTRBM_VTU_COMPRESSION=enc)
+            subprocess.run([str(exe), "fibers", str(src), "-o", str(Path(tmp) / "out.vtu"), "-q"], check=True,
+                           env=env)  # untimed: writes otrbm's bytecode cache, as a user's first run does
             runs = []
             for _ in range(repeats):
                 t = time.perf_counter()
@@ -151,7 +163,7 @@ def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
         helps = []
         for _ in range(5):
             t = time.perf_counter()
-            subprocess.run([str(exe), "--help"], check=True, capture_output=True)
+            subprocess.run([str(exe), "--help"], check=True, capture_output=True, env=_user_env())
             helps.append(time.perf_counter() - t)
     return {"encodings": out, "help_s": statistics.median(helps)}
 
