@@ -175,6 +175,48 @@ def test_otrbm_round_trip_still_exact(sample, tmp_path, ext):
     assert_exact(sample, read_mesh(tmp_path / f"m{ext}"), data="exact" if ext != ".msh" else "values")
 
 
+def test_vtu_files_are_read_and_written_without_pyvista(sample, tmp_path):
+    # otrbm reads and writes .vtu through VTK's arrays alone (pyvista's import costs 0.12-0.19 s a command):
+    # the same file bytes as through pyvista, and the same mesh as pyvista's object of the file gives
+    import subprocess
+    import sys
+
+    import pyvista as pv
+
+    from otrbm.io.vtk import encode_vtk
+    from otrbm.mesh.core import from_pyvista
+
+    write_mesh(sample, tmp_path / "m.vtu")
+    via_pyvista = encode_vtk(sample.to_pyvista(), ".vtu", compression="none")
+    assert (tmp_path / "m.vtu").read_bytes() == via_pyvista
+    assert_exact(from_pyvista(pv.read(tmp_path / "m.vtu")), read_mesh(tmp_path / "m.vtu"))
+    code = ("import sys; from otrbm.io import read_mesh, write_mesh; "
+            f"m = read_mesh({str(tmp_path / 'm.vtu')!r}); write_mesh(m, {str(tmp_path / 'n.vtu')!r}); "
+            "print('pyvista' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    assert (tmp_path / "n.vtu").read_bytes() == via_pyvista
+
+
+def test_vtk_grid_with_a_bit_array_goes_through_pyvista(sample):
+    # numpy cannot view VTK bit arrays: such a grid is read through pyvista, as before
+    from vtkmodules.vtkCommonCore import vtkBitArray
+
+    from otrbm.mesh.core import from_pyvista
+    from otrbm.mesh.interop import to_vtk
+    from otrbm.mesh.vtk_grid import GridView
+
+    grid = to_vtk(sample)
+    assert GridView.of(grid) is not None
+    bits = vtkBitArray()
+    bits.SetName("flags")
+    bits.SetNumberOfTuples(grid.GetNumberOfPoints())
+    grid.GetPointData().AddArray(bits)
+    assert GridView.of(grid) is None
+    back = from_pyvista(grid)
+    assert np.array_equal(back.points, sample.points) and "flags" in back.point_data
+
+
 def test_opencarp_files_are_plain_text_tables(sample, tmp_path):
     """No general mesh reader reads openCARP: the files are checked as what they are, numeric text tables."""
     sample.cell_data["fiber"] = sample.cell_data["sheet"]

@@ -27,7 +27,7 @@ from pathlib import Path
 from ..errors import MeshFormatError
 from ..mesh.assemble import LabelSpec, apply_labels
 from ..mesh.core import Mesh, from_pyvista
-from ..mesh.interop import check_reserved, to_pyvista
+from ..mesh.interop import check_reserved, to_vtk
 from .atomic import atomic_path, check_space, incomplete_write, write_data
 from .legacy_vtk import (  # noqa: F401 - re-exported
     LEGACY_TYPE_SIZES,
@@ -90,7 +90,7 @@ def read_vtk(
     ``surface``: one or more surface files whose tagged triangles are added to the
     boundary faces (:mod:`otrbm.io.surface_tags`). ``labels`` is applied last.
     """
-    mesh = from_pyvista(read_dataset(path), source=str(path))
+    mesh = from_pyvista(read_dataset(path, wrap=False), source=str(path))
     mesh.points = scale_points(mesh.points, units)
     add_surfaces(mesh, surface, units)
     return apply_labels(mesh, labels)
@@ -104,10 +104,10 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
         raise MeshFormatError(f"{path}: write_vtk writes .vtu or .vtk, not {path.suffix!r}")
     suffix = path.suffix.lower()
     check_reserved(mesh, str(path))
-    grid = to_pyvista(mesh)
+    grid = to_vtk(mesh)
     data = encode_vtk(grid, suffix, binary=binary, source=str(path), compression=compression)
     check_space(path, len(data))
-    n_points, n_cells = grid.n_points, grid.n_cells
+    n_points, n_cells = grid.GetNumberOfPoints(), grid.GetNumberOfCells()
     del grid
 
     def verify(tmp: Path) -> None:

@@ -51,9 +51,9 @@ def first_error(text: str) -> str | None:
     return "VTK reported an error"
 
 
-def read_dataset(path: PathLike, expected: str = "VTK mesh"):
-    """Read a VTK file (``.vtu .vtp .vtk .stl``) as a pyvista object; a parse error is a :class:`MeshFormatError`."""
-    import pyvista as pv
+def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True):
+    """Read a VTK file (``.vtu .vtp .vtk .stl``) as a pyvista object (``wrap=False``: the plain VTK data set,
+    no pyvista import); a parse error is a :class:`MeshFormatError`."""
     from vtkmodules.vtkIOGeometry import vtkSTLReader
     from vtkmodules.vtkIOLegacy import vtkDataSetReader
     from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLUnstructuredGridReader
@@ -88,6 +88,10 @@ def read_dataset(path: PathLike, expected: str = "VTK mesh"):
             "supported mesh formats: .vtu .vtk .msh openCARP .pts/.elem"
         )
     check_complete(out, path, info)
+    if not wrap:
+        return out
+    import pyvista as pv
+
     return pv.wrap(out)
 
 

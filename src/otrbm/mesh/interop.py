@@ -36,6 +36,7 @@ from .metadata import (
     restore_array,
 )
 from .tags import CANONICAL_TAGS
+from .vtk_grid import VTK_TETRA, VTK_TRIANGLE, VTK_VERTEX, GridView, is_plain_grid, vtk_grid
 
 if TYPE_CHECKING:
     from .core import Mesh
@@ -266,37 +267,35 @@ def to_pyvista(mesh: Mesh, boundary: bool = True):
     """
     import pyvista as pv
 
+    return pv.wrap(to_vtk(mesh, boundary))
+
+
+def to_vtk(mesh: Mesh, boundary: bool = True):
+    """The grid of :func:`to_pyvista` as a plain ``vtkUnstructuredGrid`` (what the file writers take;
+    no pyvista import)."""
     if boundary:
         check_reserved(mesh, "pyvista grid")
     numbers = point_set_numbers(mesh) if boundary else {}
     vert, vert_tag = vertex_cells(mesh, numbers) if boundary else (np.zeros(0, np.int64), np.zeros(0, np.int32))
     faces = mesh.faces if boundary else np.zeros((0, 3), np.int64)
     m, k, v = mesh.n_tets, len(faces), len(vert)
-    cells = np.concatenate(
-        [
-            np.column_stack([np.full(m, 4), mesh.tets]).ravel(),
-            np.column_stack([np.full(k, 3), faces]).ravel(),
-            np.column_stack([np.full(v, 1), vert]).ravel(),
-        ]
-    )
-    types = np.repeat(np.array([pv.CellType.TETRA, pv.CellType.TRIANGLE, pv.CellType.VERTEX], np.uint8), [m, k, v])
-    grid = pv.UnstructuredGrid(cells, types, mesh.points.copy())
-    for key, a in mesh.point_data.items():
-        grid.point_data[key] = _stored(a)
+    connectivity = np.concatenate([mesh.tets.ravel(), faces.ravel(), np.asarray(vert).ravel()])
+    offsets = np.concatenate([[0], np.cumsum(np.repeat([4, 3, 1], [m, k, v]))])
+    types = np.repeat(np.array([VTK_TETRA, VTK_TRIANGLE, VTK_VERTEX], np.uint8), [m, k, v])
+    point_data = {key: _stored(a) for key, a in mesh.point_data.items()}
+    cell_data = {}
     if boundary:
-        grid.cell_data[CELL_KIND] = np.repeat(np.array([VOLUME, BOUNDARY_FACE, POINT_SET_VERTEX], np.int32), [m, k, v])
-        grid.cell_data["tag"] = np.concatenate([np.zeros(m, np.int32), mesh.face_tags[:k], vert_tag])
+        cell_data[CELL_KIND] = np.repeat(np.array([VOLUME, BOUNDARY_FACE, POINT_SET_VERTEX], np.int32), [m, k, v])
+        cell_data["tag"] = np.concatenate([np.zeros(m, np.int32), mesh.face_tags[:k], vert_tag])
     for key, a in mesh.cell_data.items():
-        grid.cell_data[key] = _stored(pad_missing(a, 0, k + v))
+        cell_data[key] = _stored(pad_missing(a, 0, k + v))
     arrays = {"point": mesh.point_data, "cell": mesh.cell_data}
     if boundary:
         for key, a in mesh.face_data.items():
-            grid.cell_data[FACE_PREFIX + key] = _stored(pad_missing(a, m, v))
+            cell_data[FACE_PREFIX + key] = _stored(pad_missing(a, m, v))
         arrays["face"] = mesh.face_data
     meta = encode_metadata(mesh.tags if boundary else None, numbers, arrays)
-    for key, value in meta.items():
-        grid.field_data[key] = value
-    return grid
+    return vtk_grid(mesh.points, connectivity, offsets, types, point_data, cell_data, meta)
 
 
 def cells_of_type(grid, cell_type: int, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -309,7 +308,12 @@ def cells_of_type(grid, cell_type: int, n_nodes: int) -> tuple[np.ndarray, np.nd
 
 
 def unstructured(obj, source: str):
-    """Wrap a VTK/pyvista data set as a :class:`pyvista.UnstructuredGrid`."""
+    """Wrap a VTK/pyvista data set as a :class:`pyvista.UnstructuredGrid` (a plain VTK unstructured grid, as
+    the file readers give, as a :class:`~otrbm.mesh.vtk_grid.GridView`: no pyvista import)."""
+    if is_plain_grid(obj):
+        view = GridView.of(obj)
+        if view is not None:
+            return view
     import pyvista as pv
 
     grid = obj if isinstance(obj, pv.DataSet) else pv.wrap(obj)
@@ -328,11 +332,11 @@ def check_cell_types(
     grid, allowed: set[int], source: str, fix: str, ignored: frozenset[int] = IGNORED_VTK_CELLS
 ) -> None:
     """Raise :class:`MeshFormatError` for VTK cell types outside ``allowed`` and ``ignored``."""
-    import pyvista as pv
-
     present = set(np.unique(np.asarray(grid.celltypes)).tolist())
     bad = sorted(present - allowed - set(ignored))
     if bad:
+        import pyvista as pv
+
         names = [pv.CellType(t).name for t in bad]
         raise MeshFormatError(f"{source}: unsupported VTK cell type(s) {names}. Fix: {fix}")
 

@@ -1,0 +1,95 @@
+"""VTK unstructured grids to and from numpy, without pyvista (whose import costs 0.12–0.19 s per command).
+
+:class:`GridView` exposes a plain ``vtkUnstructuredGrid`` (as VTK's readers return it) with the pyvista
+attributes :func:`otrbm.mesh.interop.pyvista_parts` reads; :func:`vtk_grid` builds one from arrays for
+VTK's writers. Both share memory with VTK (``vtkmodules.util.numpy_support``), as pyvista does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+#: VTK cell type numbers (``vtkCellType.h``)
+VTK_VERTEX, VTK_TRIANGLE, VTK_TETRA = 1, 5, 10
+
+
+def is_plain_grid(obj) -> bool:
+    """Whether ``obj`` is a VTK unstructured grid that is not a pyvista object."""
+    return type(obj).__module__.startswith("vtkmodules") and hasattr(obj, "IsA") and bool(
+        obj.IsA("vtkUnstructuredGrid"))
+
+
+def _arrays(data) -> dict[str, np.ndarray] | None:
+    """The arrays of a ``vtkDataSetAttributes`` / ``vtkFieldData`` by name; None for an array numpy cannot view."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    out = {}
+    for i in range(data.GetNumberOfArrays()):
+        arr = data.GetAbstractArray(i)
+        if arr is None or arr.GetName() is None:
+            return None
+        if arr.IsA("vtkStringArray"):
+            out[arr.GetName()] = np.array([arr.GetValue(k) for k in range(arr.GetNumberOfValues())])
+        elif arr.IsA("vtkDataArray") and not arr.IsA("vtkBitArray"):
+            out[arr.GetName()] = vtk_to_numpy(arr)
+        else:
+            return None
+    return out
+
+
+class GridView:
+    """A ``vtkUnstructuredGrid`` seen through pyvista's names: ``points``, ``celltypes``,
+    ``cell_connectivity``, ``offset``, ``n_cells``, ``point_data``, ``cell_data``, ``field_data``
+    (dicts of numpy arrays viewing VTK's memory)."""
+
+    def __init__(self, grid, point_data: dict, cell_data: dict, field_data: dict) -> None:
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        self._grid = grid  # keeps the viewed memory alive
+        self.n_cells = grid.GetNumberOfCells()
+        pts = grid.GetPoints()
+        self.points = vtk_to_numpy(pts.GetData()).reshape(-1, 3) if pts is not None else np.zeros((0, 3))
+        cells = grid.GetCells()
+        self.celltypes = vtk_to_numpy(grid.GetCellTypesArray()) if self.n_cells else np.zeros(0, np.uint8)
+        self.cell_connectivity = vtk_to_numpy(cells.GetConnectivityArray()) if self.n_cells else np.zeros(0, int)
+        self.offset = vtk_to_numpy(cells.GetOffsetsArray()) if self.n_cells else np.zeros(1, int)
+        self.point_data, self.cell_data, self.field_data = point_data, cell_data, field_data
+
+    @classmethod
+    def of(cls, grid) -> GridView | None:
+        """The view of ``grid``, or None where an array is of a kind numpy cannot view (bit arrays)."""
+        parts = [_arrays(d) for d in (grid.GetPointData(), grid.GetCellData(), grid.GetFieldData())]
+        return None if any(p is None for p in parts) else cls(grid, *parts)
+
+
+def vtk_grid(points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray, types: np.ndarray,
+             point_data: Mapping[str, np.ndarray], cell_data: Mapping[str, np.ndarray],
+             field_data: Mapping[str, np.ndarray]):
+    """A ``vtkUnstructuredGrid`` of ``points`` (N, 3) and the cells ``connectivity[offsets[i]:offsets[i+1]]``
+    of VTK types ``types``, with the given arrays (numeric, at most two dimensions)."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+    from vtkmodules.vtkCommonCore import vtkPoints
+    from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
+
+    grid = vtkUnstructuredGrid()
+    pts = vtkPoints()
+    pts.SetData(numpy_to_vtk(np.ascontiguousarray(points, dtype=np.float64)))
+    grid.SetPoints(pts)
+    cells = vtkCellArray()
+    cells.SetData(numpy_to_vtk(np.ascontiguousarray(offsets, dtype=np.int64)),
+                  numpy_to_vtk(np.ascontiguousarray(connectivity, dtype=np.int64)))
+    grid.SetCells(numpy_to_vtk(np.ascontiguousarray(types, dtype=np.uint8)), cells)
+    for data, arrays in ((grid.GetPointData(), point_data), (grid.GetCellData(), cell_data),
+                         (grid.GetFieldData(), field_data)):
+        for name, a in arrays.items():
+            arr = numpy_to_vtk(np.ascontiguousarray(a))
+            arr.SetName(name)
+            data.AddArray(arr)
+        if arrays and data is not grid.GetFieldData():  # the first array is the active one, as pyvista sets it
+            data.SetActiveScalars(next(iter(arrays)))
+    return grid
+
+
+__all__ = ["VTK_TETRA", "VTK_TRIANGLE", "VTK_VERTEX", "GridView", "is_plain_grid", "vtk_grid"]
