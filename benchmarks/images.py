@@ -13,6 +13,11 @@ process. Writes ``benchmarks/results/images.json`` and ``images.md``.
     python benchmarks/images.py --spacings 1.2 --no-bivme --no-timing
     python benchmarks/images.py --cases builtin:0.5 patient1_model_frame_000.txt:1.2
     python benchmarks/images.py --rerun-failed
+    python benchmarks/images.py --myo-only --no-timing
+
+``--myo-only``: the same images with the myocardium as one label and nothing else (no blood pools, no
+vessels), so that the surface is labelled by ray casting (``otrbm.meshing.labelling``); a case the
+labeller refuses is reported with its error. Writes ``images-myo.json`` and ``images-myo.md``.
 """
 
 from __future__ import annotations
@@ -57,7 +62,7 @@ def source_heart(name: str):
     return heart
 
 
-def run_case(heart: str, spacing: float) -> dict:
+def run_case(heart: str, spacing: float, myo_only: bool = False) -> dict:
     import numpy as np
 
     import otrbm
@@ -65,9 +70,10 @@ def run_case(heart: str, spacing: float) -> dict:
     from otrbm.meshing.image_phantom import recovery, tilted_affine, voxelise
 
     src = source_heart(heart)
-    img = voxelise(src, tilted_affine(spacing, ANGLES, SHEAR))
+    affine = tilted_affine(spacing, ANGLES, SHEAR)
+    img = voxelise(src, affine, split_myo=False, labels={"myo": 1}) if myo_only else voxelise(src, affine)
     w, c = time.perf_counter(), time.process_time()
-    mesh, info = segment_to_mesh(img, size=SIZE, return_info=True)
+    mesh, info = segment_to_mesh(img, labels="myo=1" if myo_only else None, size=SIZE, return_info=True)
     wall, cpu = time.perf_counter() - w, time.process_time() - c
     rec = recovery(src, mesh)
     try:
@@ -117,7 +123,9 @@ def _child(argv: list[str]) -> dict:
 
 
 def markdown(result: dict) -> str:
-    lines = ["# Label images -> labelled meshes", "",
+    title = "# Label images -> labelled meshes" + (" (myocardium label only: ray casting)"
+                                                    if result.get("myo_only") else "")
+    lines = [title, "",
              f"Machine: {result['machine']}. Target size {SIZE} mm; grids rotated {ANGLES}° and sheared {SHEAR}. "
              f"Cases: {result.get('selection', 'all hearts × all spacings')}.", "",
              "| heart | spacing mm | nodes | volume error % | tag agreement % (area) | valve-centre error mm "
@@ -133,6 +141,11 @@ def markdown(result: dict) -> str:
                      f"{ve['mv']:.2f}, {ve['av']:.2f}, {ve['tv']:.2f}, {ve['pv']:.2f} | "
                      f"{max(c['valve_error_voxels'].values()):.2f} | {'ok' if c['otrbm_ok'] else 'FAILED'} | "
                      f"{c['seconds_wall']:.1f} | {c['seconds_cpu']:.1f} |")
+    if result.get("myo_only"):
+        lines += ["", "Labelling and notes per case:", ""]
+        lines += [f"* {c['heart']} at {c['spacing_mm']} mm: {c['labelling']}; "
+                  + "; ".join(n for n in c["notes"] if "hole" in n or "ray casting" in n)
+                  for c in result["cases"] if "error" not in c]
     t = result.get("timing")
     if t and "error" not in t:
         steps = ", ".join(f"{k} {v:.1f} s" for k, v in t["steps_s"].items())
@@ -155,20 +168,23 @@ def main() -> None:
     ap.add_argument("--timing-size", type=float, default=0.95)
     ap.add_argument("--rerun-failed", action="store_true",
                     help="rerun the failed cases of the existing results/images.json and rewrite the results")
+    ap.add_argument("--myo-only", action="store_true",
+                    help="images with a single myocardium label (the ray-casting fallback); images-myo.*")
     ap.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    stem = "images-myo" if args.myo_only else "images"
     if args.rerun_failed:
-        result = json.loads((RESULTS / "images.json").read_text())
+        result = json.loads((RESULTS / f"{stem}.json").read_text())
         result["cases"] = [_child(c["args"]) if "error" in c else c for c in result["cases"]]
         if "error" in result.get("timing", {}):
             result["timing"] = _child(result["timing"]["args"])
-        (RESULTS / "images.json").write_text(json.dumps(result, indent=2) + "\n")
-        (RESULTS / "images.md").write_text(markdown(result))
+        (RESULTS / f"{stem}.json").write_text(json.dumps(result, indent=2) + "\n")
+        (RESULTS / f"{stem}.md").write_text(markdown(result))
         print(markdown(result))
         return
     if args.child:
         kind, *rest = args.child
-        res = run_timing(float(rest[0])) if kind == "timing" else run_case(kind, float(rest[0]))
+        res = run_timing(float(rest[0])) if kind == "timing" else run_case(kind, float(rest[0]), "myo" in rest[1:])
         res["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(json.dumps(res))
         return
@@ -177,20 +193,20 @@ def main() -> None:
     hearts = ["builtin"] + ([] if args.no_bivme or not (DATA / "model").is_dir() else list(FRAMES))
     result = {"benchmark": "label image -> labelled mesh",
               "machine": f"{platform.platform()}, python {platform.python_version()}, gmsh {gmsh.__version__}, "
-              f"{os.cpu_count()} cores", "cases": []}
+              f"{os.cpu_count()} cores", "cases": [], "myo_only": args.myo_only}
     cases = [tuple(c.rsplit(":", 1)) for c in args.cases] if args.cases else \
         [(heart, str(sp)) for heart in hearts for sp in args.spacings]
     result["selection"] = "all hearts × all spacings" if not args.cases else "reduced: " + ", ".join(args.cases)
     for heart, sp in cases:
-        case = _child([heart, sp])
+        case = _child([heart, sp] + (["myo"] if args.myo_only else []))
         print(json.dumps(case), flush=True)
         result["cases"].append(case)
     if not args.no_timing:
         result["timing"] = _child(["timing", str(args.timing_size)])
         print(json.dumps(result["timing"]), flush=True)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "images.json").write_text(json.dumps(result, indent=2) + "\n")
-    (RESULTS / "images.md").write_text(markdown(result))
+    (RESULTS / f"{stem}.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / f"{stem}.md").write_text(markdown(result))
     print(markdown(result))
 
 

@@ -14,7 +14,7 @@ import io
 import numpy as np
 import pytest
 
-from conftest import shared_heart
+from conftest import DATA, shared_heart
 from otrbm.errors import LabelError, MeshFormatError, ParameterError
 from otrbm.io.images import LabelImage, label_image, read_label_image, write_label_image
 from otrbm.meshing.image import parse_labels, segment_surface, segment_to_mesh
@@ -203,6 +203,26 @@ def test_ray_casting_fallback_without_blood_labels():
     data = np.where(np.isin(img.data, [1, 2]), 1, 0).astype(np.int16)
     with pytest.raises(LabelError, match="could not be labelled.*expected 2.*label the blood pools"):
         segment_surface(LabelImage(data, img.affine, "myocardium only"), size=3.0, step=2)
+
+
+@pytest.mark.skipif(not (DATA / "biv-me" / "model").is_dir(), reason="needs ../shared/data/biv-me")
+def test_ray_casting_fallback_on_a_bivme_heart_with_holes_in_its_rv_wall():
+    # biv-me patient 1 frame 0, myocardium label only: the surface is labelled by ray casting. The RVOT wall
+    # (1-1.4 mm) voxelised at 1.2 mm has tunnels through it; the labeller takes their short loops as holes
+    # (labelled rv_endo, listed in the notes), not as extra valves. docs/methods/images.md
+    from otrbm.meshing.bivme import import_bivme
+
+    heart = import_bivme(DATA / "biv-me" / "fits" / "patient1_model_frame_000.txt",
+                         model_dir=DATA / "biv-me" / "model", size=2.5, min_across=0)
+    img = voxelise(heart, AFFINE, split_myo=False, labels={"myo": 1})
+    surf, info = segment_surface(img, size=2.5, labels="myo=1")
+    assert info.labelling.startswith("ray casting")
+    holes = [n for n in info.notes if n.startswith("holes in the RV wall")]
+    assert len(holes) == 1
+    rec = surface_recovery(heart, surf.points, surf.faces, surf.tag_names())
+    assert abs(rec.volume_error) < 0.03 and rec.tag_agreement >= 0.95
+    assert set(rec.valve_error) == {"mv", "av", "tv", "pv"}
+    assert max(rec.valve_error[v] for v in ("av", "tv", "pv")) <= 5 * SPACING
 
 
 def test_given_valve_plane_replaces_a_missing_aorta_label():

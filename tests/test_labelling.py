@@ -295,6 +295,15 @@ def test_valve_count_and_perimeter_ambiguity_are_errors():
     with pytest.raises(LabelError, match=r"RV cavity has 3 valve opening\(s\), expected 2 \(tv and pv\).*"
                        r"give landmarks tv = \[x, y, z\] and pv"):
         name_valves(lv + rv + [extra], pts, cen, {}, LabelReport())
+    # a short loop beside the two valves is a hole in the wall (a quarter of the shorter valve's perimeter
+    # or less): its faces are the RV endocardium, and the report says where it is
+    hole = opening(1, [0, -30, -40], [1, 0, 0], 12.0)
+    report = LabelReport()
+    names = name_valves(lv + rv + [hole], pts, cen, {}, report)
+    assert [names[i] for i in range(5)] == ["mv", "av", "tv", "pv", "rv_endo"]
+    assert len(report.holes["rv"]) == 1 and report.holes["rv"][0][0] == 12.0
+    assert any(line.startswith("holes in the RV wall") and "12 mm at (0, -30, -40)" in line
+               for line in report.lines())
     same = [opening(0, [0, 0, 0], [0, 0, 1], 60.0), opening(0, [10, 10, 15], [0.3, 0, 1], 58.0)]
     with pytest.raises(LabelError, match="cannot tell mv from av: .* similar perimeters"):
         name_valves(same + rv, pts, cen, {}, LabelReport())

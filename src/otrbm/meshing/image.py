@@ -252,7 +252,7 @@ def _surface(field_: np.ndarray, img: LabelImage, offset: np.ndarray, step: int,
 def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, planes: dict, mode: str,
            min_area: float, info: SegmentInfo) -> np.ndarray:
     """Face codes (index into :data:`CODES`), with the ray-casting fallback; LabelError if a tag stays empty."""
-    from .labelling import label_faces
+    from .labelling import LabelReport, label_faces
 
     codes = None
     if mode == "image":
@@ -269,8 +269,10 @@ def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, pl
             info.notes.append(f"image labelling left {', '.join(empty)} empty: ray casting instead")
             codes = None
     if codes is None:
+        report = LabelReport()
         try:
-            codes = label_faces(pts, faces)
+            codes = label_faces(pts, faces, report=report)
+            info.notes += [line for line in report.lines() if line.startswith("holes in the")]
         except (LabelError, MeshError) as exc:
             raise LabelError(problem(f"the surface could not be labelled: {exc}",
                                      fix="label the blood pools in the image (or the aorta, PA and both "

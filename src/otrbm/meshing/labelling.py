@@ -65,6 +65,8 @@ class LabelReport:
     valve_rule: dict[str, str] = field(default_factory=dict)
     perimeter: dict[str, float] = field(default_factory=dict)
     openings: int = 0
+    #: per cavity ("lv", "rv"), the openings taken as holes in the wall: (loop length mm, centre mm)
+    holes: dict[str, list[tuple[float, np.ndarray]]] = field(default_factory=dict)
     faces: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
 
@@ -77,6 +79,10 @@ class LabelReport:
         per = ", ".join(f"{k} {v:.0f} mm" for k, v in self.perimeter.items())
         out.append(f"openings: {self.openings}; valves by {', '.join(sorted(set(self.valve_rule.values())))}"
                    + (f" (orifice perimeters {per})" if per else ""))
+        for key, found in self.holes.items():
+            where = "; ".join(f"{length:.0f} mm at {fmt_mm(c)}" for length, c in found)
+            out.append(f"holes in the {key.upper()} wall (openings too short to be a valve, labelled "
+                       f"{key}_endo): {len(found)} ({where})")
         out.append("faces: " + ", ".join(f"{k} {v}" for k, v in self.faces.items()))
         return out
 

@@ -26,6 +26,9 @@ RIM_WIDTH = 0.1
 #: openings of one ventricle are one valve when their planes agree within these
 COPLANAR_DEG = 15.0
 COPLANAR_OFFSET = 0.15
+#: beyond a ventricle's two valves, an opening (coplanar group) shorter than this fraction of the shorter
+#: valve's perimeter is a hole in the wall (a segmentation of a wall thinner than its voxels), not a valve
+HOLE_FRACTION = 0.25
 
 _VALVES = {"lv": ("mv", "av"), "rv": ("tv", "pv")}
 
@@ -157,7 +160,11 @@ def name_valves(
     for cav, key in ((0, "lv"), (1, "rv")):
         _check_valve_landmarks(openings, points, centroids, landmarks, cav, key)
         inflow, outflow = _VALVES[key]
-        mine = [i for i, o in enumerate(openings) if o.cavity == cav]
+        mine, holes = _without_holes(openings, [i for i, o in enumerate(openings) if o.cavity == cav])
+        for i in holes:  # the hole's wall faces are the cavity's endocardium
+            names[i] = f"{key}_endo"
+        if holes:
+            report.holes[key] = [(float(openings[i].length), openings[i].centre) for i in holes]
         given = [v for v in (inflow, outflow) if v in landmarks]
         if given:
             _name_by_landmarks(openings, mine, given, key, points, centroids, landmarks, names)
@@ -257,6 +264,17 @@ def _name_by_perimeter(
     report.perimeter[inflow], report.perimeter[outflow] = per[big], per[1 - big]
     for v in (inflow, outflow):
         report.valve_rule[v] = "perimeter rule"
+
+
+def _without_holes(openings: list[Opening], mine: list[int]) -> tuple[list[int], list[int]]:
+    """``(valve openings, holes)`` of one cavity's openings ``mine``: with more than two coplanar groups, the
+    groups shorter than :data:`HOLE_FRACTION` of the second-longest one are holes."""
+    groups = _coplanar_groups(openings, mine)
+    if len(groups) <= 2:
+        return mine, []
+    per = sorted((sum(openings[i].length for i in g) for g in groups), reverse=True)
+    holes = [i for g in groups if sum(openings[i].length for i in g) < HOLE_FRACTION * per[1] for i in g]
+    return [i for i in mine if i not in holes], holes
 
 
 def _coplanar_groups(openings: list[Opening], mine: list[int]) -> list[list[int]]:
