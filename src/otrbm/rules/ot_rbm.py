@@ -136,7 +136,7 @@ def fibers_from_fields(fields: OTFields, params: FiberParams | None = None) -> F
     node_v, phi = f.ventricle, f.phi
 
     t = time.perf_counter()
-    adj = functools.cache(lambda: _same_ventricle_adjacency(f.edges, node_v))  # built only if a repair is needed
+    adj = functools.partial(_same_ventricle_adjacency, f.edges, node_v)  # built only if a repair is needed
     grad_psi, bad_l = repair_directions(f.grad_psi, adj)
     e_l, _ = normalize(grad_psi)
     e_t, bad_t = _transverse(f.grad_phi, e_l, adj)
@@ -188,11 +188,16 @@ def nearest_source(graph: sp.csr_matrix, sources: np.ndarray) -> np.ndarray:
     return np.where(src >= 0, out, 0)
 
 
-def _same_ventricle_adjacency(edges: sp.csr_matrix, node_v: np.ndarray) -> sp.csr_matrix:
-    """Symmetric node graph of the mesh edges (``edges``: upper triangle) within each ventricle."""
+def _same_ventricle_adjacency(edges: sp.csr_matrix, node_v: np.ndarray, needed: np.ndarray | None = None
+                              ) -> sp.csr_matrix:
+    """Symmetric node graph of the mesh edges (``edges``: upper triangle) within each ventricle; with
+    ``needed`` (a node mask) only the edges at those nodes, so that their rows are complete (a repair reads
+    no others: at 1 M nodes a few hundred rows instead of the whole graph's 0.5 s)."""
     rows = np.repeat(np.arange(edges.shape[0]), np.diff(edges.indptr))
     cols = edges.indices
     keep = node_v[rows] == node_v[cols]
+    if needed is not None:
+        keep &= needed[rows] | needed[cols]
     r, c = rows[keep], cols[keep]
     ones = np.ones(2 * len(r))
     return sp.csr_matrix((ones, (np.concatenate([r, c]), np.concatenate([c, r]))), shape=edges.shape)

@@ -16,7 +16,9 @@ import scipy.sparse as sp
 
 from ..errors import OtrbmError
 
-Adjacency = sp.csr_matrix | Callable[[], sp.csr_matrix]
+#: the symmetric node graph, or a function of a boolean node mask giving a graph whose rows of those nodes
+#: are the full graph's (only those rows are read: the nodes to repair)
+Adjacency = sp.csr_matrix | Callable[[np.ndarray], sp.csr_matrix]
 
 
 def fill_from_neighbours(values: np.ndarray, valid: np.ndarray, adjacency: Adjacency,
@@ -24,11 +26,11 @@ def fill_from_neighbours(values: np.ndarray, valid: np.ndarray, adjacency: Adjac
     """Replace rows where ``valid`` is False by the mean of valid neighbours (iterated outwards).
 
     ``values`` is (N,) or (N, k); ``adjacency`` the symmetric node graph, or a function
-    building it (called only when something needs repair). Raises when some
-    connected part has no valid node at all.
+    building its rows of the invalid nodes (:data:`Adjacency`; called only when something
+    needs repair). Raises when some connected part has no valid node at all.
     """
     if callable(adjacency):
-        adjacency = adjacency()
+        adjacency = adjacency(~valid)
     vals = np.array(values, dtype=np.float64, copy=True)
     two_d = vals.ndim == 2
     if not two_d:
