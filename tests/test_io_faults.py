@@ -266,6 +266,23 @@ def test_truncated_legacy_vtk_is_refused(tmp_path, sample, binary):
     assert read_mesh(path).n_tets == sample.n_tets
 
 
+def test_legacy_vtk_that_vtk_misreads_gives_a_clean_error(tmp_path, sample):
+    # meshio's legacy writer names uint8 arrays "vtktypeuint8", which VTK's reader does not know; VTK's message
+    # may then quote the file's bytes (not UTF-8: the wrapper returned bytes and the check raised TypeError)
+    import meshio
+
+    points, tets = sample.points, sample.tets
+    meshio.write(tmp_path / "u8.vtk", meshio.Mesh(points, [("tetra", tets)],
+                                                  point_data={"flag": np.ones(len(points), np.uint8)}), binary=True)
+    with pytest.raises(MeshFormatError, match=r"u8\.vtk: not a readable .*vtktypeuint8.*write \.vtu instead"):
+        read_mesh(tmp_path / "u8.vtk")
+    data = {k: (v.astype(np.uint8) if v.dtype == bool else v) for k, v in sample.point_data.items()}
+    meshio.write(tmp_path / "junk.vtk", meshio.Mesh(points, [("tetra", tets)], point_data=data), binary=True)
+    with pytest.raises(MeshFormatError, match=r"junk\.vtk: not a readable") as err:
+        read_mesh(tmp_path / "junk.vtk")
+    assert str(err.value).isprintable() and "\ufffd" not in str(err.value)
+
+
 def test_edited_and_resaved_vtk_is_not_mistaken_for_a_truncated_one(tmp_path, sample):
     """Another tool re-saves an otrbm file without some arrays (field data kept): it reads, minus those arrays."""
     import pyvista as pv

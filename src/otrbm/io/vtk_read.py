@@ -33,21 +33,34 @@ def captured_vtk_messages():
     vtkOutputWindow.SetInstance(window)
     verbosity = vtkLogger.GetCurrentVerbosityCutoff()
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+
+    def text() -> str:  # the wrapper returns bytes where the text is not valid UTF-8 (quoted binary data)
+        out = window.GetOutput()
+        return out.decode("utf-8", errors="replace") if isinstance(out, bytes) else out
+
     try:
-        yield window.GetOutput
+        yield text
     finally:
         vtkOutputWindow.SetInstance(previous)
         vtkLogger.SetStderrVerbosity(verbosity)
 
 
+#: longest VTK message quoted in an error (a misparsed binary file makes VTK quote its bytes)
+MAX_MESSAGE = 160
+
+
 def first_error(text: str) -> str | None:
-    """The first VTK error message in captured output, without its source-location header."""
+    """The first VTK error message in captured output, without its source-location header; characters that
+    are not printable (bytes of a misparsed file) shown as ``?``, at most :data:`MAX_MESSAGE` of them."""
     if "ERROR" not in text:
         return None
     for line in text.splitlines():
         line = line.strip()
         if line and not line.startswith(("ERROR: In", "Warning: In", "Generic Warning")):
-            return line.split("): ", 1)[-1]
+            message = "".join(ch if ch.isprintable() and ch != "\ufffd" else "?" for ch in line.split("): ", 1)[-1])
+            if "Unsupported data type: vtktype" in message:  # meshio's legacy writer, e.g. vtktypeuint8
+                message += " (a type name VTK's legacy reader does not know: write .vtu instead)"
+            return message if len(message) <= MAX_MESSAGE else message[:MAX_MESSAGE] + "..."
     return "VTK reported an error"
 
 
