@@ -58,6 +58,7 @@ def first_error(text: str) -> str | None:
         line = line.strip()
         if line and not line.startswith(("ERROR: In", "Warning: In", "Generic Warning")):
             message = "".join(ch if ch.isprintable() and ch != "\ufffd" else "?" for ch in line.split("): ", 1)[-1])
+            message = message.rstrip(". ")  # the caller ends the sentence
             if "Unsupported data type: vtktype" in message:  # meshio's legacy writer, e.g. vtktypeuint8
                 message += " (a type name VTK's legacy reader does not know: write .vtu instead)"
             return message if len(message) <= MAX_MESSAGE else message[:MAX_MESSAGE] + "..."

@@ -64,11 +64,12 @@ def assemble_arrays(
     tri = np.zeros((0, 3), np.int64) if tri is None else np.asarray(tri, np.int64).reshape(-1, 3)
     vert = np.zeros(0, np.int64) if vert is None or vert_tag is None else np.asarray(vert, np.int64).reshape(-1)
     n = len(points)
-    for what, conn in (("tetrahedra", tets), ("triangles", tri), ("vertices", vert)):
+    for what, one, conn in (("tetrahedra", "tetrahedron", tets), ("triangles", "triangle", tri),
+                            ("vertices", "vertex", vert)):
         if conn.size and (conn.min() < 0 or conn.max() >= n):
             bad = int(np.flatnonzero(((conn < 0) | (conn >= n)).reshape(len(conn), -1).any(axis=1))[0])
             raise MeshFormatError(
-                f"{source}: {what} reference nodes outside 0..{n - 1}; e.g. {what[:-1]} {bad}: "
+                f"{source}: {what} reference nodes outside 0..{n - 1}; e.g. {one} {bad}: "
                 f"{conn[bad].tolist()}. Fix: the file is truncated or inconsistent; re-export it"
             )
     tri_tag = np.zeros(len(tri), np.int32) if tri_tag is None else np.asarray(tri_tag).astype(np.int32).reshape(-1)
