@@ -69,7 +69,8 @@ def checked_value(name: str, value: Any, expected: type, error: type[OtrbmError]
     if expected is tuple and isinstance(value, list):
         return tuple(value)
     if not isinstance(value, expected) or (expected is not bool and isinstance(value, bool)):
-        want = "a number" if expected in (float, type(None)) else f"a {expected.__name__}"
+        names = {int: "a whole number", bool: "true or false", str: "a quoted string", tuple: "a list"}
+        want = "a number" if expected in (float, type(None)) else names.get(expected, f"a {expected.__name__}")
         raise error(f"parameter {name} = {echo(value)} has the wrong type. Fix: give {want}")
     return value
 
