@@ -124,11 +124,10 @@ def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output"
     ``.vtu`` / ``.vtp``: binary XML (``compression``: one of :data:`COMPRESSIONS`), or ASCII XML;
     ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII.
     """
-    from vtkmodules.vtkIOLegacy import vtkDataSetWriter
-    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
-
     suffix = suffix.lower()
     if suffix in (".vtu", ".vtp"):
+        from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
+
         writer = vtkXMLUnstructuredGridWriter() if suffix == ".vtu" else vtkXMLPolyDataWriter()
         compression = vtu_compression(compression, source)
         if binary:
@@ -147,6 +146,8 @@ def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output"
         else:
             writer.SetDataModeToAscii()
     elif suffix == ".vtk":
+        from vtkmodules.vtkIOLegacy import vtkDataSetWriter
+
         writer = vtkDataSetWriter()
         writer.SetFileTypeToBinary() if binary else writer.SetFileTypeToASCII()
         writer.SetFileVersion(42)  # 4.2: meshio's 5.1 reader misreads 32-bit ints and lacks most types

@@ -68,24 +68,23 @@ def first_error(text: str) -> str | None:
 def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True):
     """Read a VTK file (``.vtu .vtp .vtk .stl``) as a pyvista object (``wrap=False``: the plain VTK data set,
     no pyvista import); a parse error is a :class:`MeshFormatError`."""
-    from vtkmodules.vtkIOGeometry import vtkSTLReader
-    from vtkmodules.vtkIOLegacy import vtkDataSetReader
-    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLUnstructuredGridReader
+    import importlib
 
     path = Path(path)
     if not path.is_file():
         raise MeshFormatError(f"{path}: file not found. Fix: check the path")
     suffix = path.suffix.lower()
-    readers = {
-        ".vtu": vtkXMLUnstructuredGridReader,
-        ".vtp": vtkXMLPolyDataReader,
-        ".vtk": vtkDataSetReader,
-        ".stl": vtkSTLReader,
+    readers = {  # (VTK module, reader class); only the one needed is imported (vtkIOGeometry: 20-40 ms)
+        ".vtu": ("vtkIOXML", "vtkXMLUnstructuredGridReader"),
+        ".vtp": ("vtkIOXML", "vtkXMLPolyDataReader"),
+        ".vtk": ("vtkIOLegacy", "vtkDataSetReader"),
+        ".stl": ("vtkIOGeometry", "vtkSTLReader"),
     }
     if suffix not in readers:
         raise MeshFormatError(f"{path}: unsupported VTK extension {suffix!r}; expected one of {sorted(readers)}")
     info = scan_file(path) if suffix == ".vtk" else None
-    reader = readers[suffix]()
+    module, name = readers[suffix]
+    reader = getattr(importlib.import_module(f"vtkmodules.{module}"), name)()
     reader.SetFileName(str(path))
     if suffix == ".vtk":
         for option in ("Scalars", "Vectors", "Tensors", "Fields", "Normals", "TCoords", "ColorScalars"):
