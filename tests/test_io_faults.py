@@ -276,6 +276,18 @@ def test_legacy_vtk_that_vtk_misreads_gives_a_clean_error(tmp_path, sample):
                                                   point_data={"flag": np.ones(len(points), np.uint8)}), binary=True)
     with pytest.raises(MeshFormatError, match=r"u8\.vtk: not a readable .*vtktypeuint8.*write \.vtu instead"):
         read_mesh(tmp_path / "u8.vtk")
+    # also after VTK's global warning display was switched off (pyvista's headless plotting, otrbm.viz do
+    # that): VTK then reported nothing and the file read "fine" without the array
+    from vtkmodules.vtkCommonCore import vtkObject
+
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()
+    try:
+        with pytest.raises(MeshFormatError, match="vtktypeuint8"):
+            read_mesh(tmp_path / "u8.vtk")
+        assert vtkObject.GetGlobalWarningDisplay() == 0  # the caller's setting is restored
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
     data = {k: (v.astype(np.uint8) if v.dtype == bool else v) for k, v in sample.point_data.items()}
     meshio.write(tmp_path / "junk.vtk", meshio.Mesh(points, [("tetra", tets)], point_data=data), binary=True)
     with pytest.raises(MeshFormatError, match=r"junk\.vtk: not a readable") as err:

@@ -21,9 +21,15 @@ PathLike = str | os.PathLike
 
 @contextmanager
 def captured_vtk_messages():
-    """Capture VTK's error/warning text (instead of printing it); yields a callable returning it."""
+    """Capture VTK's error/warning text (instead of printing it); yields a callable returning it.
+
+    VTK's global warning display is switched on meanwhile (and back after): with it off (pyvista's
+    headless plotting sets that, and so does :func:`otrbm.viz.scene.plotter`) VTK reports nothing, and
+    a misread file would pass as a good one.
+    """
     from vtkmodules.vtkCommonCore import (
         vtkLogger,
+        vtkObject,
         vtkOutputWindow,
         vtkStringOutputWindow,
     )
@@ -33,6 +39,8 @@ def captured_vtk_messages():
     vtkOutputWindow.SetInstance(window)
     verbosity = vtkLogger.GetCurrentVerbosityCutoff()
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    warnings_shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOn()
 
     def text() -> str:  # the wrapper returns bytes where the text is not valid UTF-8 (quoted binary data)
         out = window.GetOutput()
@@ -43,6 +51,7 @@ def captured_vtk_messages():
     finally:
         vtkOutputWindow.SetInstance(previous)
         vtkLogger.SetStderrVerbosity(verbosity)
+        vtkObject.SetGlobalWarningDisplay(warnings_shown)
 
 
 #: longest VTK message quoted in an error (a misparsed binary file makes VTK quote its bytes)
