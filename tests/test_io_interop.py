@@ -198,6 +198,13 @@ def test_vtu_files_are_read_and_written_without_pyvista(sample, tmp_path):
     assert (tmp_path / "n.vtu").read_bytes() == via_pyvista
 
 
+def test_pyvista_grid_has_its_own_points(sample):
+    grid = sample.to_pyvista()
+    before = sample.points.copy()
+    grid.points[:] += 1.0  # moving the grid's points leaves the mesh where it was
+    assert np.array_equal(sample.points, before)
+
+
 def test_vtk_grid_with_a_bit_array_goes_through_pyvista(sample):
     # numpy cannot view VTK bit arrays: such a grid is read through pyvista, as before
     from vtkmodules.vtkCommonCore import vtkBitArray

@@ -267,7 +267,9 @@ def to_pyvista(mesh: Mesh, boundary: bool = True):
     """
     import pyvista as pv
 
-    return pv.wrap(to_vtk(mesh, boundary))
+    grid = pv.wrap(to_vtk(mesh, boundary))
+    grid.points = np.array(mesh.points, dtype=np.float64)  # its own points: moving them leaves the mesh alone
+    return grid
 
 
 def to_vtk(mesh: Mesh, boundary: bool = True):
