@@ -185,9 +185,22 @@ def test_vtu_files_are_read_and_written_without_pyvista(sample, tmp_path):
 
     from otrbm.io.vtk import encode_vtk
     from otrbm.mesh.core import from_pyvista
+    from otrbm.mesh.interop import to_vtk
+    from otrbm.mesh.vtk_grid import GridView
 
     write_mesh(sample, tmp_path / "m.vtu")
-    via_pyvista = encode_vtk(sample.to_pyvista(), ".vtu", compression="none")
+    # the reference: the same arrays put into a grid by pyvista's own constructor and setters (as otrbm did
+    # before), not by otrbm.mesh.vtk_grid
+    arrays = GridView.of(to_vtk(sample))
+    sizes = np.diff(arrays.offset)
+    starts = arrays.offset[:-1]
+    legacy = np.concatenate([np.concatenate([[k], arrays.cell_connectivity[a:a + k]]) for a, k in zip(starts, sizes)])
+    reference = pv.UnstructuredGrid(legacy, arrays.celltypes, np.array(arrays.points))
+    for target, source in ((reference.point_data, arrays.point_data), (reference.cell_data, arrays.cell_data),
+                           (reference.field_data, arrays.field_data)):
+        for name, values in source.items():
+            target[name] = np.array(values)
+    via_pyvista = encode_vtk(reference, ".vtu", compression="none")
     assert (tmp_path / "m.vtu").read_bytes() == via_pyvista
     assert_exact(from_pyvista(pv.read(tmp_path / "m.vtu")), read_mesh(tmp_path / "m.vtu"))
     code = ("import sys; from otrbm.io import read_mesh, write_mesh; "
