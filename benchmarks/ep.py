@@ -1,6 +1,6 @@
-"""Benchmark: electrophysiology on the built-in biventricle at about 1 mm (~70-80 k nodes).
+"""Benchmark: electrophysiology on the built-in biventricle at 0.95 mm (81 k nodes, the paper's size).
 
-Mesh ``generate_heart(size=1.0)`` with OT-RBM fibres (``compute_fibers``), generated
+Mesh ``generate_heart(size=0.95)`` with OT-RBM fibres (``compute_fibers``), generated
 once in its own process and cached in ``benchmarks/.cache``. Conductivities are
 calibrated for 0.6 m/s along the fibres at h = 1 mm (``calibrate_conductivity``)
 and the eikonal speeds to the monodomain's CVs at that h (``calibrate_eikonal``);
@@ -23,8 +23,9 @@ peak memory (max RSS) is its own:
 ``--eikonal-mesh FILE`` adds the eikonal case on a mesh file (e.g. the OTVA study's biv-me meshes
 in ``benchmarks/.cache/otva/``) with OT-RBM fibres (``otrbm.fibers``) and the same speeds.
 
-Targets on the 2-core development machine: monodomain ≤ 30 s (issue 15: ≤ 8 s at 80 k nodes), eikonal
-≤ 2 s (set-up and one solve) and one numba eikonal solve ≤ 0.5 s at ~80 k nodes (issue 15). Writes
+Targets on the 2-core development machine (issue 15, at ~80 k nodes): monodomain 150 ms ≤ 8 s (``target_s``;
+assembly, stability estimate and time loop), one numba eikonal solve ≤ 0.5 s (``numba_solve_target_s``),
+and set-up plus one solve ≤ 2 s (the eikonal's ``target_s``). Writes
 ``benchmarks/results/ep.json`` and prints it.
 
     python benchmarks/ep.py
@@ -191,7 +192,7 @@ def calibrate(size: float, t_end: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--size", type=float, default=1.0, help="heart mesh size in mm (default 1.0)")
+    ap.add_argument("--size", type=float, default=0.95, help="heart mesh size in mm (default 0.95: 81 k nodes)")
     ap.add_argument("--t-end", type=float, default=150.0, help="simulated time of the monodomain, ms")
     ap.add_argument("--repeat", type=int, default=3, help="eikonal solves per engine, the median is reported")
     ap.add_argument("--eikonal-mesh", action="append", default=[], metavar="FILE",
@@ -223,7 +224,7 @@ def main() -> None:
         res.setdefault("case", case)
         print(json.dumps(res), file=sys.stderr)
         cases.append(res)
-    targets = {"monodomain": 30.0, "monodomain-numpy": 30.0, "eikonal": 2.0}
+    targets = {"monodomain": 8.0, "monodomain-numpy": 8.0, "eikonal": 2.0}  # issue 15 (the numpy path: fallback)
     for c in cases:
         if "total_s" in c:
             c["target_s"] = targets[c["case"]]

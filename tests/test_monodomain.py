@@ -156,7 +156,7 @@ def test_numba_engine_gives_the_numpy_numbers_to_the_last_bit(params):
     assert np.array_equal(last["numba"], last["numpy"])  # u at the end
 
 
-def test_stiffness_product_is_serialised_under_numbas_workqueue_layer(monkeypatch):
+def test_parallel_passes_are_serialised_under_numbas_workqueue_layer(monkeypatch):
     # numba's "workqueue" layer aborts the process when two threads enter parallel code at once
     numba = pytest.importorskip("numba")
     import scipy.sparse as sp
@@ -174,11 +174,19 @@ def test_stiffness_product_is_serialised_under_numbas_workqueue_layer(monkeypatc
 
     A = sp.csr_matrix(np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 2.0]]))
     x, y = np.array([1.0, 2.0, 3.0]), np.empty(3)
+    mk.warm_up()  # numba's threading layer is chosen by the first parallel call
     monkeypatch.setattr(mk, "_WORKQUEUE", Recorder())
-    for layer, locked in (("omp", 0), ("workqueue", 1)):
+    for layer, locked in (("omp", 0), ("workqueue", 3)):
+        entered.clear()
         monkeypatch.setattr(numba, "threading_layer", lambda layer=layer: layer)
         mk.product(A.indptr.view(np.uint32), A.indices.view(np.uint32), A.data, x, y)
-        assert np.array_equal(y, A @ x) and len(entered) == locked
+        assert np.array_equal(y, A @ x)
+        u, h, prev = np.array([0.2, 0.5, 0.85]), np.ones(3), np.empty(3)
+        mk.reaction(u, h, prev, 0.1, 0.99, 0.13, 0.9, 0.95)
+        waiting, activation = np.ones(3, dtype=bool), np.full(3, np.inf)
+        assert mk.explicit_update(u, np.full(3, -0.1), np.ones(3), True, prev, waiting, activation, 0.9, 1.0,
+                                  0.02) == 1  # node 2 crossed 0.9 inside the step
+        assert 1.0 < activation[2] < 1.02 and len(entered) == locked  # every parallel pass took the lock
 
 
 def test_unknown_monodomain_engine_is_named():
@@ -321,3 +329,39 @@ def test_cli_simulate_writes_activation(tmp_path, capsys):
     assert "run otrbm fibers first" in capsys.readouterr().err
     assert main(["simulate", str(src), "-o", str(out)]) == 2
     assert "no stimulus" in capsys.readouterr().err
+
+
+def test_the_engines_internal_numbering_is_invisible(tmp_path):
+    # the engine renumbers nodes for locality (reverse Cuthill-McKee): the same mesh with its nodes shuffled gives
+    # the same activation map, observed u and snapshots, node for node, to rounding (a missed mapping of the
+    # stimulus, the observer, the snapshots or the result would move values between nodes)
+    from otrbm.mesh.core import Mesh
+    from otrbm.mesh.ordering import inverse
+    from otrbm.simulate.engine import MonodomainEngine
+
+    m = slab(0.5, 5.0)
+    perm = np.random.default_rng(7).permutation(m.n_points)
+    rank = inverse(perm)
+    shuffled = Mesh(m.points[perm], rank[m.tets])
+    f = np.tile([1.0, 0.0, 0.0], (m.n_points, 1))
+    p = EPParams(D_l=0.3, dt=0.02)
+    seen = {}
+
+    def run(mesh, nodes, key, folder):
+        seen[key] = []
+        model = MonodomainEngine(mesh, f, p)
+        assert not np.array_equal(model.order, np.arange(mesh.n_points))  # it did renumber
+        return model.run(Stimulus(nodes=nodes), t_end=8.0, observe=lambda t, u: seen[key].append(u.copy()),
+                         observe_every=4.0, snapshots=str(folder), every=4.0)
+
+    stim = np.flatnonzero(m.points[:, 0] <= 1.0)
+    a = run(m, stim, "mesh", tmp_path / "a")
+    b = run(shuffled, rank[stim], "shuffled", tmp_path / "b")
+    assert a.activated.sum() > m.n_points // 3
+    assert np.array_equal(a.activated, b.activated[rank])
+    np.testing.assert_allclose(a.activation[a.activated], b.activation[rank][a.activated], rtol=0, atol=1e-9)
+    for u_a, u_b in zip(seen["mesh"], seen["shuffled"]):
+        np.testing.assert_allclose(u_a, u_b[rank], rtol=0, atol=1e-12)
+    snap_a, snap_b = (read_mesh(sorted((tmp_path / k).glob("u_*.vtu"))[-1]).point_data["u"] for k in "ab")
+    np.testing.assert_allclose(snap_a, seen["mesh"][-1], rtol=0, atol=1e-6)  # snapshots are float32
+    np.testing.assert_allclose(snap_a, snap_b[rank], rtol=0, atol=1e-6)

@@ -50,6 +50,7 @@ import numpy as np
 
 from ..errors import ParameterError, SolverError
 from ..mesh.core import Mesh
+from ..mesh.ordering import inverse, morton_order
 from ..mesh.topology import TET_EDGES
 from .model import EPModel
 from .params import EPParams
@@ -189,31 +190,6 @@ def load_kernel(index_dtype: np.dtype):
     return kernel, seconds + kernel.compile_seconds(index_dtype), ""
 
 
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """The 21 low bits of ``x`` (uint64) spread to every third bit (for a 3-d Morton code)."""
-    x = x & 0x1FFFFF
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
-        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
-    return x
-
-
-def locality_order(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A memory-friendly numbering: nodes along a Morton (Z-order) curve, tets by their first node in it.
-
-    Returns ``perm`` (N,), the old node index of each new one, and ``tord`` (M,), the old tet index of each new one.
-    """
-    lo = points.min(axis=0) if len(points) else np.zeros(3)
-    span = max(float(np.ptp(points, axis=0).max()) if len(points) else 0.0, 1e-300)
-    q = ((points - lo) * ((2**21 - 1) / span)).astype(np.uint64)
-    code = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
-    perm = np.argsort(code, kind="stable")
-    rank = np.empty(len(perm), dtype=np.int64)
-    rank[perm] = np.arange(len(perm))
-    tord = np.argsort(rank[tets].min(axis=1)) if len(tets) else np.zeros(0, dtype=np.int64)
-    return perm, tord
-
-
 class Eikonal(EPModel):
     """Eikonal model on a mesh with fibres; :meth:`solve` computes activation times.
 
@@ -223,7 +199,7 @@ class Eikonal(EPModel):
     :mod:`~otrbm.simulate.eikonal_kernel`), ``"numpy"`` (the vectorised FIM, the reference) or
     ``"auto"`` (numba when it is installed, else numpy); :meth:`solve` may override it per call.
     Both stop at the same discrete fixed point of :func:`local_update` (to the tolerance).
-    Internally nodes and tets are renumbered for memory locality (:func:`locality_order`).
+    Internally nodes and tets are renumbered for memory locality (:func:`otrbm.mesh.ordering.morton_order`).
     """
 
     model = "eikonal"
@@ -240,11 +216,9 @@ class Eikonal(EPModel):
         mesh, p = self.mesh, self.params
         n, m = mesh.n_points, mesh.n_tets
         idx = np.int32 if 4 * m < 2**31 - 1 else np.int64
-        self._perm, tord = locality_order(mesh.points, mesh.tets)
-        rank = np.empty(n, dtype=np.int64)
-        rank[self._perm] = np.arange(n)
-        self._tet_rank = np.empty(m, dtype=np.int64)  # new index of each original tet
-        self._tet_rank[tord] = np.arange(m)
+        self._perm, tord = morton_order(mesh.points, mesh.tets)
+        rank = inverse(self._perm)
+        self._tet_rank = inverse(tord)  # new index of each original tet
         old_tets = mesh.tets[tord]
         self._tets = rank[old_tets].astype(idx)  # (M, 4) in the internal numbering
         # per tet: ℓ² (ms²) of the six edges (TET_EDGES), then lower bounds of its four vertices' heights

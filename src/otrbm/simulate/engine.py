@@ -4,7 +4,12 @@ Equation (dimensionless ``u``, ``t`` in ms, ``x`` in mm, ``D`` in mm²/ms)::
 
     du/dt = ∇·(D ∇u) + h u²(1 − u)/τ_in − u/τ_out + J_stim,   D ∇u · n = 0 on the boundary
 
-Space: P1 stiffness and lumped mass (:mod:`otrbm.simulate.diffusion`).
+Space: P1 stiffness and lumped mass (:mod:`otrbm.simulate.diffusion`), with the nodes renumbered inside
+the engine by reverse Cuthill–McKee (:func:`otrbm.mesh.ordering.bandwidth_order`) so that the stiffness
+product reads its vector from nearby memory; stimuli, snapshots, the observer and the activation map
+stay in the mesh's numbering. Measured at 81 k nodes (a gmsh mesh, 2 cores): 1.0–1.1 → 0.64–0.71 ms per
+product, 1.33 → 0.89 ms per explicit step. The product sums each row in the new column order, so ``u``
+differs from the mesh-order product's by rounding only.
 
 Time: Godunov operator splitting with step ``dt``. Each step is a reaction
 sub-step (:class:`~otrbm.simulate.ionic.MitchellSchaeffer`: forward Euler for u,
@@ -13,11 +18,12 @@ Rush–Larsen for h, plus ``dt·J_stim``), then a diffusion sub-step, explicit
 (:class:`~otrbm.simulate.diffusion.ImplicitDiffusion`); ``λ_max`` of the explicit
 stability limit is estimated once, on first use.
 
-With numba installed (``engine="auto"`` or ``"numba"``) a step is three compiled passes over the nodes
-(:mod:`~otrbm.simulate.monodomain_kernel`: reaction; the stiffness product on numba's threads; the
-diffusion update with the threshold crossings) instead of about twenty numpy passes, with the same
-arithmetic in the same order: the same numbers to the last bit. Measured (``benchmarks/results/ep.json``,
-150 ms at 71 k nodes, 2 cores): 1.78 ms per step against 4.12 ms, 15.0 s against 31.8 s in all.
+With numba installed (``engine="auto"`` or ``"numba"``) a step is three compiled passes over the nodes, each
+on numba's threads (:mod:`~otrbm.simulate.monodomain_kernel`: reaction; the stiffness product; the diffusion
+update with the threshold crossings) instead of about twenty numpy passes, with the same arithmetic in the
+same order: the same numbers to the last bit. Measured (``benchmarks/results/ep.json``, 150 ms at 81 k nodes,
+2 cores): 0.75 ms per step against 1.83 ms for numpy, 6.6 s against 14.3 s in all (before the renumbering
+and the parallel node passes: 1.36 ms per step, 11.2 s).
 
 ``scheme = "auto"`` uses explicit steps when ``dt`` is below 0.9× the limit,
 explicit sub-steps (at most ``max_substeps`` per dt) when that suffices, and the
@@ -42,6 +48,7 @@ import numpy as np
 from ..errors import SolverError
 from ..fields.laplace import stiffness
 from ..mesh.core import Mesh
+from ..mesh.ordering import bandwidth_order, inverse, permute_symmetric
 from .conductivity import conductivity_tensors
 from .diffusion import ExplicitDiffusion, ImplicitDiffusion, largest_eigenvalue, lumped_mass
 from .eikonal import resolve_engine
@@ -73,7 +80,7 @@ def load_monodomain_kernel():
 
 
 Progress = Callable[[float, float], None]  # (t, t_end or its current estimate) in ms
-Observer = Callable[[float, np.ndarray], None]  # (t ms, read-only view of u (N,))
+Observer = Callable[[float, np.ndarray], None]  # (t ms, u (N,) read-only, in the mesh's numbering)
 
 
 @dataclass
@@ -89,6 +96,8 @@ class RunPlan:
     n_steps: int
     """steps to the horizon"""
     stims: list[ResolvedStimulus]
+    stim_nodes: list[np.ndarray]
+    """each stimulus's nodes in the simulation's numbering"""
     stim_end: float
     """ms; when the last stimulus is over"""
     scheme: str
@@ -121,7 +130,6 @@ class RunState:
         self.t_all: float | None = None  # ms, when the last node activated
         self.next_snap = 0.0
         self.next_obs = 0.0
-        self.u_view: np.ndarray | None = None
 
 
 class MonodomainEngine(EPModel):
@@ -151,8 +159,20 @@ class MonodomainEngine(EPModel):
 
     def _assemble(self, f: np.ndarray) -> None:
         p, mesh = self.params, self.mesh
-        self.K = stiffness(mesh.points, mesh.tets, conductivity_tensors(f, p.D_l, p.D_t))
-        self.mass = lumped_mass(mesh.points, mesh.tets)
+        K = stiffness(mesh.points, mesh.tets, conductivity_tensors(f, p.D_l, p.D_t))
+        #: the simulation's node numbering (memory locality, see the module docstring): its node j is the
+        #: mesh's node ``order[j]``; :attr:`K` and :attr:`mass` are in it
+        self.order = bandwidth_order(K)
+        self._rank = inverse(self.order)
+        self.K = permute_symmetric(K, self.order)
+        del K
+        self.mass = lumped_mass(mesh.points, mesh.tets)[self.order]
+
+    def _to_mesh(self, u: np.ndarray) -> np.ndarray:
+        """Values per node of the simulation's numbering in the mesh's numbering (a new read-only array)."""
+        out = u[self._rank]
+        out.flags.writeable = False
+        return out
 
     # ------------------------------------------------------------ stability
     @property
@@ -219,8 +239,8 @@ class MonodomainEngine(EPModel):
         ``check_stability=False`` skips the up-front dt check of explicit runs
         (the blow-up detection stays on). ``observe(t, u)`` is called at t = 0 and then
         at the first step at or after every multiple of ``observe_every`` ms, with the
-        dimensionless ``u`` as a read-only view that changes as the run goes on (copy
-        what you keep), e.g. to compute an ECG on the fly (:mod:`otrbm.simulate.ecg`).
+        dimensionless ``u`` (N,) in the mesh's node numbering, a read-only array of its own per call,
+        e.g. to compute an ECG on the fly (:mod:`otrbm.simulate.ecg`).
         """
         plan = self._plan(stimuli, t_end, t_max, snapshots, every, progress, check_stability, observe,
                           observe_every)
@@ -234,7 +254,7 @@ class MonodomainEngine(EPModel):
         stop, steps = self._time_loop(plan, state, step)
         loop = time.perf_counter() - t_loop
         info = self._info(plan, state, diffuse, stop, steps, setup, loop)
-        return self._result(state.activation, {**info, "engine": engine})
+        return self._result(state.activation[self._rank], {**info, "engine": engine})
 
     def _plan(self, stimuli: Stimulus | Sequence[Stimulus], t_end: float | None, t_max: float | None,
               snapshots: str | None, every: float, progress: Progress | None, check_stability: bool,
@@ -254,13 +274,14 @@ class MonodomainEngine(EPModel):
             raise SolverError(self._unstable("the ionic step is unstable", dt))
         if check_stability and scheme == "explicit" and dt / n_sub > self.dt_limit:
             raise SolverError(self._unstable("explicit diffusion would be unstable", dt / n_sub))
+        stim_nodes = [self._rank[s.nodes] for s in stims]
         writer = SnapshotWriter(self.mesh, snapshots) if snapshots else None
         if writer is not None:
             require_positive("snapshot interval every", every)
         if observe is not None:
             require_positive("observation interval observe_every", observe_every)
         return RunPlan(
-            t_end=t_end, t_max=t_max, horizon=horizon, dt=dt, n_steps=n_steps, stims=stims,
+            t_end=t_end, t_max=t_max, horizon=horizon, dt=dt, n_steps=n_steps, stims=stims, stim_nodes=stim_nodes,
             stim_end=max(s.start + s.duration for s in stims), scheme=scheme, n_sub=n_sub, writer=writer,
             every=every, observe=observe, observe_every=observe_every, progress=progress,
             report_every=max(1, round(1.0 / dt)) if to_activation else max(1, n_steps // 200),
@@ -276,12 +297,10 @@ class MonodomainEngine(EPModel):
         """The resting state, written to the snapshots and shown to the observer at t = 0."""
         st = RunState(ionic, self.mesh.n_points)
         if plan.writer is not None:
-            plan.writer.write(0.0, st.u)
+            plan.writer.write(0.0, self._to_mesh(st.u))
             st.next_snap = plan.every
         if plan.observe is not None:
-            st.u_view = st.u.view()
-            st.u_view.flags.writeable = False  # the observer sees u but cannot change it
-            plan.observe(0.0, st.u_view)
+            plan.observe(0.0, self._to_mesh(st.u))
             st.next_obs = plan.observe_every
         return st
 
@@ -295,7 +314,7 @@ class MonodomainEngine(EPModel):
             def step(st: RunState, t: float, t_new: float) -> None:
                 np.copyto(st.u_prev, st.u)
                 ionic.step(st.u, st.h, st.work)
-                self._stimulate(st.u, plan.stims, t, dt)
+                self._stimulate(st.u, plan, t, dt)
                 diffuse(st.u)
                 self._record_crossings(st, t, t_new, dt)
             return step, "numpy"
@@ -307,7 +326,7 @@ class MonodomainEngine(EPModel):
 
         def fast(st: RunState, t: float, t_new: float) -> None:
             kernel.reaction(st.u, st.h, st.u_prev, *coef)
-            self._stimulate(st.u, plan.stims, t, dt)
+            self._stimulate(st.u, plan, t, dt)
             if not explicit:
                 diffuse(st.u)
                 self._record_crossings(st, t, t_new, dt)
@@ -339,12 +358,12 @@ class MonodomainEngine(EPModel):
         return ("t_max" if plan.to_activation else "t_end"), n_steps
 
     @staticmethod
-    def _stimulate(u: np.ndarray, stims: Sequence[ResolvedStimulus], t: float, dt: float) -> None:
+    def _stimulate(u: np.ndarray, plan: RunPlan, t: float, dt: float) -> None:
         """Add each stimulus's share of the step ``[t, t + dt)`` (it acts over ``[start, start + duration)``)."""
-        for s in stims:
+        for s, nodes in zip(plan.stims, plan.stim_nodes):
             overlap = min(t + dt, s.start + s.duration) - max(t, s.start)
             if overlap > 0:
-                u[s.nodes] += overlap * s.amplitude
+                u[nodes] += overlap * s.amplitude
 
     def _record_crossings(self, st: RunState, t: float, t_new: float, dt: float) -> None:
         """Activation times of the nodes that crossed the threshold in this step (interpolated inside it)."""
@@ -381,10 +400,10 @@ class MonodomainEngine(EPModel):
     def _outputs(self, plan: RunPlan, st: RunState, k: int, t_new: float, done: bool) -> None:
         """Snapshots, observer and progress after step ``k``."""
         if plan.writer is not None and t_new >= st.next_snap - 1e-9:
-            plan.writer.write(t_new, st.u)
+            plan.writer.write(t_new, self._to_mesh(st.u))
             st.next_snap = (math.floor(t_new / plan.every + 1e-9) + 1) * plan.every
         if plan.observe is not None and t_new >= st.next_obs - 1e-9:
-            plan.observe(t_new, st.u_view)
+            plan.observe(t_new, self._to_mesh(st.u))
             st.next_obs = (math.floor(t_new / plan.observe_every + 1e-9) + 1) * plan.observe_every
         if plan.progress is not None and (k % plan.report_every == 0 or k == plan.n_steps - 1 or done):
             if done or k == plan.n_steps - 1:
