@@ -45,3 +45,27 @@ def test_morton_order_is_a_permutation_that_groups_nearby_points():
     assert np.array_equal(np.sort(tord), np.arange(len(tets)))
     step = np.linalg.norm(np.diff(points[perm], axis=0), axis=1).mean()
     assert step < 0.3 * np.linalg.norm(np.diff(points, axis=0), axis=1).mean()
+
+
+def _neighbour_gap(m) -> float:
+    """Mean index distance between the ends of the mesh's edges, as a fraction of the node count."""
+    e = m.tets[:, [0, 0, 0, 1, 1, 2, 1, 2, 3, 2, 3, 3]].reshape(-1, 2, 6).transpose(0, 2, 1).reshape(-1, 2)
+    return float(np.abs(e[:, 0] - e[:, 1]).mean()) / m.n_points
+
+
+def test_otrbms_meshes_come_out_local_in_memory():
+    # gmsh's own numbering puts a node's neighbours 0.20 n apart on the 2 mm heart (n/3 for a random one); the
+    # built-in heart, tetrahedralize (gmsh's reverse Cuthill-McKee) and uniform refinement (midpoints beside
+    # their edge) give 0.02-0.04 n, with the tets sorted by their first node
+    from conftest import shared_heart
+    from otrbm.mesh.refine import refine_uniform
+    from otrbm.meshing.tetmesh import tetrahedralize
+
+    heart = shared_heart()
+    p = np.array([[x, y, z] for x in (0, 30) for y in (0, 30) for z in (0, 30)], dtype=float)
+    hull = np.array([[0, 2, 3], [0, 3, 1], [4, 5, 7], [4, 7, 6], [0, 1, 5], [0, 5, 4], [2, 6, 7], [2, 7, 3],
+                     [0, 4, 6], [0, 6, 2], [1, 3, 7], [1, 7, 5]])
+    cube = tetrahedralize(p, hull, size=2.0)
+    for m in (heart, cube, refine_uniform(heart)):
+        assert _neighbour_gap(m) < 0.06
+        assert np.all(np.diff(m.tets.min(axis=1)) >= 0)

@@ -61,6 +61,14 @@ _OPTIONS = ("General.Terminal", "General.Verbosity", "Mesh.Binary", "Mesh.MshFil
             "PostProcessing.SaveMesh")  # fmt: skip
 
 
+def renumber_for_locality(gmsh) -> None:
+    """Renumber the current model's mesh nodes by gmsh's reverse Cuthill–McKee (``computeRenumbering("RCMK")``,
+    in C++): neighbouring nodes get nearby tags, so the mesh read in tag order is local in memory
+    (:mod:`otrbm.mesh.ordering`)."""
+    old, new = gmsh.model.mesh.computeRenumbering("RCMK")
+    gmsh.model.mesh.renumberNodes(old, new)
+
+
 @contextmanager
 def gmsh_session(options: Mapping[str, float] | None = None, model: str | None = None):
     """Yield the ``gmsh`` module with ``options`` set (and a new ``model`` if named); restore any previous state.

@@ -2,7 +2,10 @@
 
 Meshers number nodes in the order they create them: on gmsh's biventricles a node's neighbours lie
 13 600 indices away on average (81 k nodes), so a sparse product gathers its vector from all over
-memory. Solvers renumber internally and give results back in the mesh's numbering:
+memory. otrbm's own meshes come out in a local order (gmsh's reverse Cuthill–McKee,
+:func:`otrbm.io.gmsh.renumber_for_locality`; midpoints next to their edge in uniform refinement) with their
+tets sorted by their first node (:func:`by_first_node`); the EP engines renumber inside and give results
+back in the mesh's numbering:
 
 * :func:`bandwidth_order` — reverse Cuthill–McKee on a sparse matrix's graph (scipy): small bandwidth,
   best for matrix–vector products (the monodomain's stiffness product: 1.0–1.1 → 0.64–0.71 ms per
@@ -48,6 +51,11 @@ def permute_symmetric(A: sp.csr_matrix, perm: np.ndarray) -> sp.csr_matrix:
     return out
 
 
+def by_first_node(tets: np.ndarray) -> np.ndarray:
+    """``tets`` sorted (stably) by their smallest node index: per-tet passes then read nearby nodes."""
+    return tets[np.argsort(tets.min(axis=1), kind="stable")] if len(tets) else tets
+
+
 def _spread_bits(x: np.ndarray) -> np.ndarray:
     """The 21 low bits of ``x`` (uint64) spread to every third bit (for a 3-d Morton code)."""
     x = x & 0x1FFFFF
@@ -70,3 +78,5 @@ def morton_order(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.n
     rank = inverse(perm)
     tord = np.argsort(rank[tets].min(axis=1)) if len(tets) else np.zeros(0, dtype=np.int64)
     return perm, tord
+
+

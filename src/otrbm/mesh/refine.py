@@ -3,6 +3,8 @@
 New nodes are edge midpoints (on curved boundaries they lie on the chord). Tags,
 point sets and face data are carried over; point data is interpolated linearly
 (midpoint = mean of the edge ends); per-tet data is copied to the children.
+Numbering: each midpoint comes right after its edge's lower end, and the tets are sorted
+by their first node, so a mesh local in memory stays so (:mod:`otrbm.mesh.ordering`).
 Used for convergence studies and to build large benchmark meshes.
 """
 
@@ -11,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .core import Mesh, signed_volumes
+from .ordering import inverse
 from .topology import TET_EDGES
 
 # child tets in terms of local indices 0..3 (vertices) and 4..9 (midpoints of TET_EDGES order:
@@ -46,18 +49,23 @@ def refine_uniform(mesh: Mesh) -> Mesh:
     fm = np.stack([midpoint(f[:, i], f[:, j]) for i, j in _FACE_EDGES], axis=1)
     flocal = np.concatenate([f, fm], axis=1)
     faces = flocal[:, _FACE_CHILDREN].reshape(-1, 3)
+    # the numbering: every node after the old nodes up to its edge's lower end (midpoints carry that end)
+    perm = np.argsort(np.concatenate([np.arange(n), ends[:, 0]]), kind="stable")
+    rank = inverse(perm)
+    tets = rank[tets]
+    tord = np.argsort(tets.min(axis=1), kind="stable")
     point_data = {}
     for name, v in mesh.point_data.items():
         if np.issubdtype(v.dtype, np.floating):
-            point_data[name] = np.concatenate([v, 0.5 * (v[ends[:, 0]] + v[ends[:, 1]])])
+            point_data[name] = np.concatenate([v, 0.5 * (v[ends[:, 0]] + v[ends[:, 1]])])[perm]
     return Mesh(
-        points=points,
-        tets=tets,
-        faces=faces,
+        points=points[perm],
+        tets=tets[tord],
+        faces=rank[faces],
         face_tags=np.repeat(mesh.face_tags, 4),
         tags=dict(mesh.tags),
-        point_sets={k: v.copy() for k, v in mesh.point_sets.items()},
+        point_sets={k: rank[v] for k, v in mesh.point_sets.items()},
         point_data=point_data,
-        cell_data={k: np.repeat(v, 8, axis=0) for k, v in mesh.cell_data.items()},
+        cell_data={k: np.repeat(v, 8, axis=0)[tord] for k, v in mesh.cell_data.items()},
         face_data={k: np.repeat(v, 4, axis=0) for k, v in mesh.face_data.items()},
     )

@@ -39,6 +39,16 @@ def _arrays(data) -> dict[str, np.ndarray] | None:
     return out
 
 
+def _cell_types(grid):
+    """The grid's cell type array: ``GetCellTypes()`` from VTK 9.6 (``GetCellTypesArray`` is deprecated there),
+    ``GetCellTypesArray()`` before (where ``GetCellTypes`` fills a ``vtkCellTypes`` instead)."""
+    from vtkmodules.vtkCommonCore import vtkVersion
+
+    if (vtkVersion.GetVTKMajorVersion(), vtkVersion.GetVTKMinorVersion()) >= (9, 6):
+        return grid.GetCellTypes()
+    return grid.GetCellTypesArray()
+
+
 class GridView:
     """A ``vtkUnstructuredGrid`` seen through pyvista's names: ``points``, ``celltypes``,
     ``cell_connectivity``, ``offset``, ``n_cells``, ``point_data``, ``cell_data``, ``field_data``
@@ -52,7 +62,7 @@ class GridView:
         pts = grid.GetPoints()
         self.points = vtk_to_numpy(pts.GetData()).reshape(-1, 3) if pts is not None else np.zeros((0, 3))
         cells = grid.GetCells()
-        self.celltypes = vtk_to_numpy(grid.GetCellTypesArray()) if self.n_cells else np.zeros(0, np.uint8)
+        self.celltypes = vtk_to_numpy(_cell_types(grid)) if self.n_cells else np.zeros(0, np.uint8)
         self.cell_connectivity = vtk_to_numpy(cells.GetConnectivityArray()) if self.n_cells else np.zeros(0, int)
         self.offset = vtk_to_numpy(cells.GetOffsetsArray()) if self.n_cells else np.zeros(1, int)
         self.point_data, self.cell_data, self.field_data = point_data, cell_data, field_data

@@ -27,8 +27,9 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import MeshError
-from ..io.gmsh import gmsh_session
+from ..io.gmsh import gmsh_session, renumber_for_locality
 from ..mesh.core import Mesh, signed_volumes
+from ..mesh.ordering import by_first_node
 from ..mesh.topology import boundary_faces, tet_components
 from .heart_cad import boundary_surfaces, build_geometry
 from .heart_faces import classify_faces, face_entities
@@ -92,7 +93,11 @@ def _gmsh_options(size: float) -> dict[str, float]:
 
 
 def _extract(gmsh, myo: int, surfaces: set[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Nodes and tets of the myocardium, and the triangles of its bounding ``surfaces`` with their surface tag."""
+    """Nodes and tets of the myocardium, and the triangles of its bounding ``surfaces`` with their surface tag.
+
+    The nodes come in an order local in memory (:func:`otrbm.io.gmsh.renumber_for_locality`).
+    """
+    renumber_for_locality(gmsh)
     tags, coords, _ = gmsh.model.mesh.getNodes()
     index = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
     order = np.argsort(tags, kind="stable")
@@ -119,7 +124,7 @@ def _assemble(points: np.ndarray, tets: np.ndarray, tri: np.ndarray, tri_entity:
     used = np.unique(tets)
     remap = np.full(len(points), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    points, tets, tri = points[used], remap[tets], remap[tri]
+    points, tets, tri = points[used], by_first_node(remap[tets]), remap[tri]
     if (tri < 0).any():
         raise MeshError("gmsh surface triangles use nodes outside the myocardium")
     vol = signed_volumes(points, tets)

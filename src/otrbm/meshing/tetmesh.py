@@ -15,9 +15,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import MeshError, ParameterError, fmt_mm, problem
-from ..io.gmsh import gmsh_session
+from ..io.gmsh import gmsh_session, renumber_for_locality
 from ..mesh.checks import tet_quality
 from ..mesh.core import Mesh, signed_volumes
+from ..mesh.ordering import by_first_node
 from ..mesh.topology import TET_FACES, boundary_faces, match_rows, row_keys
 from .budget import budget_from_env, run_in_child
 from .sizing import GradedSizes, graded_sizes, node_sizes
@@ -378,7 +379,11 @@ def _background_sizes(gmsh, sizes: GradedSizes) -> None:
 
 
 def _read_mesh(gmsh, surf_label: dict[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, list, list]:
-    """gmsh's nodes, tets and the triangles of every surface with its label (gmsh node tags)."""
+    """gmsh's nodes, tets and the triangles of every surface with its label (gmsh node tags).
+
+    The nodes are first renumbered for memory locality (:func:`otrbm.io.gmsh.renumber_for_locality`).
+    """
+    renumber_for_locality(gmsh)
     node_tags, xyz, _ = gmsh.model.mesh.getNodes()
     tet_nodes = np.asarray(gmsh.model.mesh.getElementsByType(4)[1], dtype=np.int64).reshape(-1, 4)
     surf_tris, surf_labs = [], []
@@ -391,7 +396,8 @@ def _read_mesh(gmsh, surf_label: dict[int, int]) -> tuple[np.ndarray, np.ndarray
 
 def _renumbered(node_tags: np.ndarray, xyz: np.ndarray, tet_nodes: np.ndarray,
                 size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nodes used by tets renumbered 0..n-1 by gmsh tag, tets positively oriented: ``(kept tags, points, tets)``."""
+    """Nodes used by tets renumbered 0..n-1 by gmsh tag, tets positively oriented and sorted by their first node:
+    ``(kept tags, points, tets)``."""
     if len(tet_nodes) == 0:
         raise MeshError(f"gmsh produced no tetrahedra at size {size} mm. Fix: try a smaller size")
     # renumber gmsh node tags -> 0..n-1 (sorted by tag: deterministic), keep nodes used by tets
@@ -402,6 +408,7 @@ def _renumbered(node_tags: np.ndarray, xyz: np.ndarray, tet_nodes: np.ndarray,
     pos = order[np.searchsorted(node_tags, keep, sorter=order)]
     pts = xyz[pos]
     tets = np.searchsorted(keep, tet_nodes)
+    tets = by_first_node(tets)
     vol = signed_volumes(pts, tets)
     neg = vol < 0
     if neg.any():
