@@ -27,8 +27,10 @@ from ..errors import SolverError
 
 #: below this many unknowns ``auto`` uses a direct factorisation (faster there)
 DIRECT_LIMIT = 6000
-#: largest coarsest AMG level (exact sparse LU there)
-COARSEST = 30_000
+#: largest coarsest AMG level (exact sparse LU there): 40 k keeps the LV of the 938 k-node heart (~480 k
+#: unknowns) at two levels in reverse Cuthill-McKee node order, where greedy aggregation coarsens 15.7x
+#: (17.9x in gmsh's order): 31 k (see :func:`_amg`)
+COARSEST = 40_000
 #: from this many unknowns the AMG cycle sweeps with the compiled, GIL-free kernel (when numba is installed)
 COMPILED_SWEEP_MIN = 100_000
 #: linear-algebra backends: serial scipy/pyamg, or PETSc over MPI ranks
@@ -139,7 +141,10 @@ def _amg(A: sp.csr_matrix, tol: float, maxiter: int) -> Solve:
     # sparse-LU coarse solve, which halves the CG iterations compared with more levels
     # (measured on the OT-RBM problems: 20 instead of 40 at 100 k unknowns, 20 instead of
     # 42 at 600 k). Only larger problems get a third level, so the LU factor stays small
-    # (memory) on million-node meshes. This set-up draws no random numbers (no spectral-radius
+    # (memory) on million-node meshes. The coarsening depends on the node order (aggregation is greedy in
+    # it): with COARSEST = 30 k the 938 k-node heart's LV got a third level and 37-38 iterations instead of
+    # 19-21 once the mesh came in reverse Cuthill-McKee order; 40 k keeps it at two levels, at the same peak
+    # memory (2199-2236 MiB against 2162-2222 MiB measured). This set-up draws no random numbers (no spectral-radius
     # estimate without prolongator smoothing; a test checks it), so it is deterministic.
     n = A.shape[0]
     levels = {"max_coarse": COARSEST} if n > COARSEST else {"max_coarse": 1, "max_levels": 2}

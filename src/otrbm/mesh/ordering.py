@@ -78,5 +78,3 @@ def morton_order(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.n
     rank = inverse(perm)
     tord = np.argsort(rank[tets].min(axis=1)) if len(tets) else np.zeros(0, dtype=np.int64)
     return perm, tord
-
-
