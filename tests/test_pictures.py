@@ -118,6 +118,32 @@ def test_region_and_scalar_pictures(tmp_path):
     _check_png(render_scalar(mesh, r.depth, tmp_path / "s.png", "depth", window_size=(900, 420)), (900, 420))
 
 
+def test_pictures_give_vtk_its_warning_display_back(tmp_path):
+    # the plotter silences VTK's global warnings while it renders headless; afterwards the caller's setting is
+    # back (otrbm's file checks read VTK's messages, and a user's own VTK code should see them too)
+    from vtkmodules.vtkCommonCore import vtkObject
+
+    from otrbm.viz.render import render_scalar
+
+    mesh, r = shared_heart(3.0), shared_fibers(3.0)
+    shown = vtkObject.GetGlobalWarningDisplay()
+    try:
+        for setting in (1, 0):
+            vtkObject.SetGlobalWarningDisplay(setting)
+            render_scalar(mesh, r.depth, tmp_path / f"s{setting}.png", "depth", window_size=(300, 200))
+            assert vtkObject.GetGlobalWarningDisplay() == setting
+        vtkObject.SetGlobalWarningDisplay(1)
+        with pytest.raises(ValueError):  # a failed render still closes the plotter and restores the setting
+            pl = scene.plotter(window_size=(100, 100))
+            try:
+                raise ValueError("drawing failed")
+            finally:
+                scene.close(pl)
+        assert vtkObject.GetGlobalWarningDisplay() == 1
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
+
+
 def test_cli_png_options(tmp_path):
     heart = tmp_path / "heart.vtu"
     write_mesh(shared_heart(3.0), heart)

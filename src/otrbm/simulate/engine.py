@@ -7,9 +7,9 @@ Equation (dimensionless ``u``, ``t`` in ms, ``x`` in mm, ``D`` in mm²/ms)::
 Space: P1 stiffness and lumped mass (:mod:`otrbm.simulate.diffusion`), with the nodes renumbered inside
 the engine by reverse Cuthill–McKee (:func:`otrbm.mesh.ordering.bandwidth_order`) so that the stiffness
 product reads its vector from nearby memory; stimuli, snapshots, the observer and the activation map
-stay in the mesh's numbering. Measured at 81 k nodes (a gmsh mesh, 2 cores): 1.0–1.1 → 0.64–0.71 ms per
-product, 1.33 → 0.89 ms per explicit step. The product sums each row in the new column order, so ``u``
-differs from the mesh-order product's by rounding only.
+stay in the mesh's numbering. Measured at 81 k nodes in gmsh's own numbering (2 cores): 1.0–1.1 → 0.64–0.71
+ms per product, 1.36 → 0.96 ms per step of the benchmark's run. The product sums each row in the new column
+order, so ``u`` differs from the mesh-order product's by rounding only (activation times by < 1e-13 ms).
 
 Time: Godunov operator splitting with step ``dt``. Each step is a reaction
 sub-step (:class:`~otrbm.simulate.ionic.MitchellSchaeffer`: forward Euler for u,

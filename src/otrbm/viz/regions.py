@@ -112,9 +112,7 @@ def _render_views(mesh: Mesh, segment: np.ndarray, window_size: tuple[int, int])
         scene.add_title(pl, title)
         scene.add_triad(pl, hv)
         scene.set_camera(pl, view, pts, margin=1.04)
-    img = np.asarray(pl.screenshot(return_img=True))[..., :3]
-    pl.close()
-    return img
+    return scene.screenshot(pl)[..., :3]
 
 
 def _key(ax_lv, ax_rv, ax_ot) -> None:

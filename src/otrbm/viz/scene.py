@@ -90,25 +90,47 @@ def heart_view(mesh: Mesh) -> HeartView:
 
 
 def plotter(window_size=(1600, 900), shape=(1, 1), **kwargs):
-    """An off-screen pyvista plotter on a white background."""
-    import pyvista as pv
-    import vtk
+    """An off-screen pyvista plotter on a white background; end it with :func:`save` or :func:`close`.
 
-    vtk.vtkObject.GlobalWarningDisplayOff()  # silence "bad X server connection" when headless
+    VTK's global warning display is off until then (it would print "bad X server connection" when
+    headless); :func:`close` gives it back the setting it had.
+    """
+    import pyvista as pv
+    from vtkmodules.vtkCommonCore import vtkObject
+
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()
     pv.OFF_SCREEN = True
     pl = pv.Plotter(off_screen=True, window_size=list(window_size), shape=shape, border=False, **kwargs)
+    pl._otrbm_warning_display = shown
     pl.set_background("white")
     pl.ren_win.SetMultiSamples(0)  # MSAA costs seconds in software rendering; save() supersamples instead
     return pl
 
 
+def close(pl) -> None:
+    """Close a :func:`plotter` and give VTK's global warning display back the setting it had before it."""
+    from vtkmodules.vtkCommonCore import vtkObject
+
+    try:
+        pl.close()
+    finally:
+        shown = getattr(pl, "_otrbm_warning_display", None)
+        if shown is not None:
+            vtkObject.SetGlobalWarningDisplay(shown)
+
+
+def screenshot(pl) -> np.ndarray:
+    """The plotter's picture (H, W, 3 or 4) as an array; the plotter is closed (:func:`close`)."""
+    try:
+        return np.asarray(pl.screenshot(return_img=True))
+    finally:
+        close(pl)
+
+
 def save(pl, path, palette: bool = True) -> Path:
     """Write the plotter's picture to ``path`` (PNG, atomically; see :func:`save_image`) and close it."""
-    try:
-        img = np.asarray(pl.screenshot(return_img=True))
-    finally:
-        pl.close()
-    return save_image(img, path, palette)
+    return save_image(screenshot(pl), path, palette)
 
 
 def save_image(img: np.ndarray, path, palette: bool = True) -> Path:
