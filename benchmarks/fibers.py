@@ -1,6 +1,8 @@
 """Benchmark: the whole OT-RBM (all Laplace solves + gradients + rules) on real and large meshes.
 
-Cases (meshes are built once and cached in ``benchmarks/.cache``; building is not timed here):
+Cases (meshes are built once and cached in ``benchmarks/.cache``; building is not timed here; delete the
+cache after a change to the meshers: they number the nodes for memory locality, and a mesh cached by an
+older otrbm keeps gmsh's numbering, which runs slower):
 
 * ``patient-1.0mm``, ``patient-0.7mm``: the real biv-me patient (frame 0) tetrahedralised at 1.0 / 0.7 mm
   (``patient-0.7mm`` only with ``--cases``: building it is a long gmsh run);
