@@ -25,7 +25,8 @@ in ``benchmarks/.cache/otva/``) with OT-RBM fibres (``otrbm.fibers``) and the sa
 
 Targets on the 2-core development machine (issue 15, at ~80 k nodes): monodomain 150 ms ≤ 8 s (``target_s``;
 assembly, stability estimate and time loop), one numba eikonal solve ≤ 0.5 s (``numba_solve_target_s``),
-and set-up plus one solve ≤ 2 s (the eikonal's ``target_s``). Writes
+set-up plus one solve ≤ 0.5 s (``total_target_s``: the issue read strictly) and ≤ 2 s (the eikonal's
+``target_s``, the earlier target). Writes
 ``benchmarks/results/ep.json`` and prints it.
 
     python benchmarks/ep.py
@@ -133,6 +134,8 @@ def eikonal_engines(mesh, fiber, p, stim, repeat: int) -> dict:
         out["numba_solve_target_s"] = 0.5
         out["numba_meets_solve_target"] = out["engines"]["numba"]["solve_s"] <= 0.5
     out["total_s"] = setup + out["engines"][model.engine]["solve_s"]
+    out["total_target_s"] = 0.5  # issue 15 read strictly: set-up and one solve
+    out["meets_total_target"] = out["total_s"] <= 0.5
     return out, results[model.engine]
 
 

@@ -4,21 +4,26 @@ from __future__ import annotations
 
 import numpy as np
 
-_CHUNK = 500_000  # tets per chunk: memory stays bounded on large meshes
+_CHUNK = 16_384  # tets per chunk: the temporaries stay in cache (and memory bounded on large meshes)
 
 
 def tet_axis_mean(vectors: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Per-tet mean (M, 3) of nodal axes, sign-aligned onto each tet's first node; not normalised.
 
     Each node's vector is flipped onto the hemisphere of the tet's first node
-    before summing, so opposite-signed copies of one axis add up instead of cancelling.
+    before summing (in corner order), so opposite-signed copies of one axis add up instead of cancelling.
     """
     vectors = np.asarray(vectors, dtype=np.float64)
     out = np.empty((len(tets), 3))
     for s in range(0, len(tets), _CHUNK):
-        v = vectors[tets[s : s + _CHUNK]]  # (m, 4, 3)
-        sign = np.where(np.einsum("mkj,mj->mk", v, v[:, 0]) < 0, -1.0, 1.0)
-        out[s : s + _CHUNK] = (v * sign[..., None]).mean(axis=1)
+        t = tets[s : s + _CHUNK]
+        first = vectors[t[:, 0]]
+        acc = first.copy()
+        for k in (1, 2, 3):
+            v = vectors[t[:, k]]
+            v[np.einsum("mj,mj->m", v, first) < 0] *= -1.0
+            acc += v
+        out[s : s + _CHUNK] = acc / 4.0
     return out
 
 

@@ -47,6 +47,7 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import ParameterError, SolverError
 from ..mesh.core import Mesh
@@ -64,7 +65,7 @@ for _k, (_i, _j) in enumerate(TET_EDGES):
 #: for each local vertex v: the opposite face (a, b, c)
 _OPPOSITE = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
 
-_CHUNK = 500_000
+_CHUNK = 16_384  # tets per chunk of element-wise work: the temporaries stay in cache
 #: default width of the propagation band, in median edge travel times (1–2 is fastest)
 BAND_EDGES = 1.5
 
@@ -219,18 +220,18 @@ class Eikonal(EPModel):
         self._perm, tord = morton_order(mesh.points, mesh.tets)
         rank = inverse(self._perm)
         self._tet_rank = inverse(tord)  # new index of each original tet
-        old_tets = mesh.tets[tord]
-        self._tets = rank[old_tets].astype(idx)  # (M, 4) in the internal numbering
+        self._tets = rank.astype(idx)[mesh.tets[tord]]  # (M, 4) in the internal numbering
         # per tet: ℓ² (ms²) of the six edges (TET_EDGES), then lower bounds of its four vertices' heights
         # over their opposite faces (ms; filled by the numba engine on its first run, 0 = no bound)
         self._LH = np.zeros((m, 10))
-        self._LH[:, :6] = metric_edge_lengths(mesh.points, old_tets, f[tord], p.v_l, p.v_t)
+        self._LH[:, :6] = metric_edge_lengths(mesh.points[self._perm], self._tets, f[tord], p.v_l, p.v_t)
         self._heights = False
-        del old_tets
+        # node -> tets incidence (CSR, each node's tets in increasing order): a counting sort in scipy
         flat = self._tets.reshape(-1)
-        order = np.argsort(flat, kind="stable")
-        self._tet_of = (order // 4).astype(idx)
-        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n))]).astype(idx)
+        tet_of = np.repeat(np.arange(m, dtype=idx), 4)
+        incidence = sp.csr_matrix((np.ones(len(flat), dtype=np.int8), (flat, tet_of)), shape=(n, m))
+        self._tet_of = incidence.indices.astype(idx, copy=False)
+        self._indptr = incidence.indptr.astype(idx, copy=False)
         self._mark = np.zeros(m, dtype=bool)
 
     @property
