@@ -27,9 +27,9 @@ from ..errors import SolverError
 
 #: below this many unknowns ``auto`` uses a direct factorisation (faster there)
 DIRECT_LIMIT = 6000
-#: largest coarsest AMG level (exact sparse LU there): 40 k keeps the LV of the 938 k-node heart (~480 k
-#: unknowns, ~31 k after one aggregation: greedy aggregation coarsens 15.7x in reverse Cuthill-McKee node
-#: order, 17.9x in gmsh's) at two levels (see :func:`_amg`)
+#: largest coarsest AMG level (exact sparse LU there): 40 k keeps the LV of the 938 k-node heart at two levels
+#: in reverse Cuthill-McKee node order, where greedy aggregation coarsens less (15.7x on the 81 k heart,
+#: 17.9x in gmsh's order); with 30 k it got a third level (see :func:`_amg`)
 COARSEST = 40_000
 #: from this many unknowns the AMG cycle sweeps with the compiled, GIL-free kernel (when numba is installed)
 COMPILED_SWEEP_MIN = 100_000
