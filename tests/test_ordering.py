@@ -7,6 +7,7 @@ import scipy.sparse as sp
 
 from otrbm.fields.laplace import stiffness
 from otrbm.mesh.ordering import bandwidth_order, inverse, morton_order, permute_symmetric
+from otrbm.mesh.topology import TET_EDGES
 from otrbm.meshing.shapes import box
 
 
@@ -49,8 +50,8 @@ def test_morton_order_is_a_permutation_that_groups_nearby_points():
 
 def _neighbour_gap(m) -> float:
     """Mean index distance between the ends of the mesh's edges, as a fraction of the node count."""
-    e = m.tets[:, [0, 0, 0, 1, 1, 2, 1, 2, 3, 2, 3, 3]].reshape(-1, 2, 6).transpose(0, 2, 1).reshape(-1, 2)
-    return float(np.abs(e[:, 0] - e[:, 1]).mean()) / m.n_points
+    e = m.tets[:, TET_EDGES]
+    return float(np.abs(e[..., 0] - e[..., 1]).mean()) / m.n_points
 
 
 def test_otrbms_meshes_come_out_local_in_memory():
