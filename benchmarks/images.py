@@ -127,7 +127,8 @@ def markdown(result: dict) -> str:
                                                     if result.get("myo_only") else "")
     lines = [title, "",
              f"Machine: {result['machine']}. Target size {SIZE} mm; grids rotated {ANGLES}° and sheared {SHEAR}. "
-             f"Cases: {result.get('selection', 'all hearts × all spacings')}.", "",
+             f"Cases: {result.get('selection', 'all hearts × all spacings')}. gmsh time budget per run "
+             f"(`OTRBM_GMSH_SECONDS`, s): {result.get('gmsh_budget_s') or 'the default (600 + 1 ms per tet)'}.", "",
              "| heart | spacing mm | nodes | volume error % | tag agreement % (area) | valve-centre error mm "
              "(mv, av, tv, pv) | max voxels | OT-RBM | wall s | CPU s |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -141,6 +142,11 @@ def markdown(result: dict) -> str:
                      f"{ve['mv']:.2f}, {ve['av']:.2f}, {ve['tv']:.2f}, {ve['pv']:.2f} | "
                      f"{max(c['valve_error_voxels'].values()):.2f} | {'ok' if c['otrbm_ok'] else 'FAILED'} | "
                      f"{c['seconds_wall']:.1f} | {c['seconds_cpu']:.1f} |")
+    retried = [c for c in result["cases"] if "error" not in c and any("retried" in n for n in c["notes"])]
+    if retried:
+        lines += ["", "Retried meshing (notes):", ""]
+        lines += [f"* {c['heart']} at {c['spacing_mm']} mm: " + "; ".join(n for n in c["notes"] if "retried" in n)
+                  for c in retried]
     if result.get("myo_only"):
         lines += ["", "Labelling and notes per case:", ""]
         lines += [f"* {c['heart']} at {c['spacing_mm']} mm: {c['labelling']}; "
@@ -193,7 +199,8 @@ def main() -> None:
     hearts = ["builtin"] + ([] if args.no_bivme or not (DATA / "model").is_dir() else list(FRAMES))
     result = {"benchmark": "label image -> labelled mesh",
               "machine": f"{platform.platform()}, python {platform.python_version()}, gmsh {gmsh.__version__}, "
-              f"{os.cpu_count()} cores", "cases": [], "myo_only": args.myo_only}
+              f"{os.cpu_count()} cores", "cases": [], "myo_only": args.myo_only,
+              "gmsh_budget_s": os.environ.get("OTRBM_GMSH_SECONDS")}
     cases = [tuple(c.rsplit(":", 1)) for c in args.cases] if args.cases else \
         [(heart, str(sp)) for heart in hearts for sp in args.spacings]
     result["selection"] = "all hearts × all spacings" if not args.cases else "reduced: " + ", ".join(args.cases)

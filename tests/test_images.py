@@ -113,6 +113,89 @@ def test_surface_labels_and_cuts():
     # the rim reach was measured at every valve (here 4.8-10.2 mm: the wall + 1.5 voxels) and is reported
     assert all(2.0 < p.rim_reach < 20.0 for p in info.planes.values())
     assert sum("rim within" in line for line in info.summary()) == 4
+    # every valve's vessel is labelled, so the fallback rule (facing a valve plane) labels nothing
+    assert info.rules["facing a valve plane"] == 0
+
+
+def _rim_gaps(surf, planes) -> int:
+    """Edges between an endocardial face of a valve's cavity and an epicardial face within that valve's rim reach."""
+    from otrbm.meshing.image_labels import close_rims
+    from otrbm.meshing.image_surface import face_neighbours
+
+    nb = face_neighbours(surf.faces, len(surf.points))
+    return close_rims(nb, surf.points[surf.faces].mean(axis=1), surf.codes, planes, SPACING)[1]
+
+
+def test_closing_the_rims_moves_the_tricuspid_centre_onto_its_source(monkeypatch):
+    # around each orifice the rim separates the endocardium from the epicardium; the face rules and the
+    # clean-up leave gaps where the two touch (72 edges on this surface), and the tricuspid ring is then
+    # incomplete on one side. Closing them (then cleaning again) leaves fewer and brings the centre closer
+    import otrbm.meshing.image as image
+    from otrbm.meshing.image_surface import clean_codes
+
+    surf, info = _surface()
+    assert info.rules["rim gap closed"] > 0
+    assert info.rules["rim gap left"] == _rim_gaps(surf, info.planes)
+    monkeypatch.setattr(image, "_closed_rims", lambda pts, faces, raw, planes, h, area:
+                        (clean_codes(pts, faces, raw, area), 0, 0))
+    plain, _ = segment_surface(_image(), size=2.0)
+    assert info.rules["rim gap left"] < _rim_gaps(plain, info.planes)
+    source = shared_heart(2.0)
+    closed = surface_recovery(source, surf.points, surf.faces, surf.tag_names()).valve_error["tv"]
+    assert closed < surface_recovery(source, plain.points, plain.faces, plain.tag_names()).valve_error["tv"]
+
+
+def test_a_patch_pinched_at_a_vertex_is_joined_or_cut_there():
+    # the top of a 10 mm box in four quadrants around its centre vertex: A, B, A, C. Code A touches itself
+    # at that vertex only (gmsh's patch reparametrisation fails on such vertices); the clean-up gives the
+    # faces around it one code and changes nothing else
+    from otrbm.meshing.image_surface import clean_codes, face_neighbours, pinched_vertices
+    from otrbm.meshing.shapes import box
+
+    m = box(10, 10.0)
+    c = m.points[m.faces].mean(axis=1)
+    code = np.full(len(m.faces), 3)
+    top = c[:, 2] > 9.99
+    right, back = c[:, 0] > 5.0, c[:, 1] > 5.0
+    code[top & (right == back)] = 0
+    code[top & right & ~back] = 1
+    code[top & ~right & back] = 2
+    nb = face_neighbours(m.faces, len(m.points))
+    centre = int(np.argmin(np.linalg.norm(m.points - [5.0, 5.0, 10.0], axis=1)))
+    assert pinched_vertices(m.faces, nb, code).tolist() == [centre]
+    out = clean_codes(m.points, m.faces, code, min_area=0.1, passes=0)
+    assert len(pinched_vertices(m.faces, nb, out)) == 0
+    around = (m.faces == centre).any(axis=1)
+    assert (out[~around] == code[~around]).all() and len(np.unique(out[around])) == 1
+
+
+def test_close_rims_relabels_the_gap_next_to_its_orifice_only():
+    # the top of a 10 mm box: right-ventricular endocardium (x < 5) meets epicardium (x > 5) along x = 5; an
+    # orifice disc (radius 2 mm) sits on that line. The faces along the line within the rim reach (1.5 mm) of
+    # the disc become the tricuspid rim; the rest of the line, and any valve of the other cavity, stay apart
+    from otrbm.meshing.image_labels import CODES, ValvePlane, close_rims
+    from otrbm.meshing.image_surface import face_neighbours
+    from otrbm.meshing.shapes import box
+
+    m = box(10, 10.0)
+    c = m.points[m.faces].mean(axis=1)
+    codes = np.full(len(m.faces), CODES.index("epi"))
+    top = c[:, 2] > 9.99
+    codes[top & (c[:, 0] < 5.0)] = CODES.index("rv_endo")
+    t = np.linspace(0, 2 * np.pi, 60)
+    disc = np.column_stack([5 + 2 * np.cos(t), 5 + 2 * np.sin(t), np.full(len(t), 10.0)])
+    plane = ValvePlane("tv", np.array([5.0, 5.0, 10.0]), np.array([0.0, 0.0, 1.0]), 2.0, "test", orifice=disc,
+                       rim_reach=1.5)
+    nb = face_neighbours(m.faces, len(m.points))
+    out, closed = close_rims(nb, c, codes, {"tv": plane}, spacing=0.3)
+    tv = out == CODES.index("tv")
+    assert tv.sum() == 2 * closed and closed >= 2  # the two faces of each gap edge
+    assert (np.abs(c[tv, 0] - 5.0) < 1.0).all() and top[tv].all()  # the faces on either side of the line
+    assert (np.abs(c[tv, 1] - 5.0) < 2.0 + 1.5 + 1.0).all()  # next to the disc, not along the whole line
+    assert (out[~tv] == codes[~tv]).all()
+    mitral = ValvePlane("mv", plane.centre, plane.normal, 2.0, "test", orifice=disc, rim_reach=1.5)
+    same, none = close_rims(nb, c, codes, {"mv": mitral}, spacing=0.3)
+    assert none == 0 and (same == codes).all()  # an RV gap is not the mitral rim's
 
 
 def _fitted_planes(img: LabelImage):
@@ -370,3 +453,44 @@ def test_rim_reach_is_the_wall_thickness_at_the_orifice(wall):
     reach = rim_reach(plane, c, normals, np.ones(len(c), dtype=bool), image, is_myo)
     assert reach == pytest.approx(wall + RIM_MARGIN_VOXELS * h, abs=h)
     assert rim_reach(plane, c[:2], normals[:2], np.ones(2, dtype=bool), image, is_myo) is None  # too few faces
+
+
+def test_the_surface_meshed_as_one_patch_keeps_its_tags():
+    # the last retry of segment_to_mesh: no tag boundary kept by gmsh, every boundary face takes the code of
+    # the nearest labelled triangle; the tags stay where they were (nearest-face agreement with the surface)
+    from otrbm.mesh.checks import check_mesh
+    from otrbm.meshing.image_labels import CODES
+    from otrbm.meshing.image_phantom import surface_recovery
+    from otrbm.meshing.labelled_surface import mesh_labelled_surface
+
+    surf, _ = _surface()
+    mesh = mesh_labelled_surface(surf.points, surf.faces, surf.codes, dict(enumerate(CODES)), 2.0, one_patch=True)
+    check_mesh(mesh)
+    assert set(CODES) <= set(mesh.tags) and {"lv_apex", "rv_apex"} <= set(mesh.point_sets)
+    names = np.asarray([{v: k for k, v in mesh.tags.items()}[t] for t in mesh.face_tags], dtype=object)
+    source = shared_heart(2.0)
+    one = surface_recovery(source, mesh.points, mesh.faces, names)
+    patches = surface_recovery(source, surf.points, surf.faces, surf.tag_names())
+    assert one.tag_agreement >= patches.tag_agreement - 0.01
+    assert max(one.valve_error.values()) <= 2 * SPACING
+
+
+def test_a_gmsh_run_past_its_budget_is_retried_once_as_one_patch(monkeypatch):
+    import otrbm.meshing.image as image
+    from otrbm.errors import MeshError
+
+    calls = []
+
+    def late_with_patches(*args, **kw):
+        calls.append((args[4], kw["min_across"], kw["one_patch"]))
+        if kw["one_patch"] and len(calls) < 3:
+            return "one patch"
+        raise MeshError("gmsh did not finish within its time budget of 600 s and was stopped")
+
+    monkeypatch.setattr(image, "mesh_labelled_surface", late_with_patches)
+    info = image.SegmentInfo("test", (1, 1, 1), (1.0, 1.0, 1.0), {}, {})
+    assert image._tetrahedralize(None, None, None, 1.5, 1, 0.0, info) == "one patch"
+    assert calls == [(1.5, 0.0, False), (1.5, 0.0, True)] and "as one patch" in info.notes[-1]
+    with pytest.raises(MeshError, match="time budget"):  # late again at the one-patch try: the error, no more tries
+        image._tetrahedralize(None, None, None, 1.5, 1, 0.0, info)
+    assert calls[2:] == [(1.5, 0.0, False), (1.5, 0.0, True)]

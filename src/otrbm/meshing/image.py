@@ -35,12 +35,13 @@ from .image_labels import (
     VALVE_LABELS,
     ValvePlane,
     classify_faces,
+    close_rims,
     cut_field,
     enclosed_pools,
     fit_plane,
     given_plane,
 )
-from .image_surface import clean_codes, iso_surface, taubin
+from .image_surface import clean_codes, face_neighbours, iso_surface, taubin
 from .labelled_surface import mesh_labelled_surface
 from .surface import surface_volume
 
@@ -55,6 +56,8 @@ NOISE_FRACTION = 0.01
 #: (gmsh remeshes at ``size`` anyway; more triangles only slow its reparametrisation down)
 MC_SPACING = 1.6
 MC_FACTOR = 1.25
+#: most rounds of closing the valve rims and cleaning the patches (see :func:`_closed_rims`)
+CLOSE_ROUNDS = 5
 #: a heart is this many mm across (bounding-box diagonal); outside it the affine's units are wrong
 HEART_DIAGONAL_MM = (30.0, 600.0)
 
@@ -92,6 +95,9 @@ class SegmentInfo:
         lines += [f"valve {p.line()}" for p in self.planes.values()]
         if self.cut_voxels:
             lines.append("outflow cut: " + ", ".join(f"{k} {v} voxels" for k, v in self.cut_voxels.items()))
+        if self.rules:
+            lines.append("face rules: " + ", ".join(f"{k} {v}" for k, v in self.rules.items())
+                         + " (faces; rim gaps: edges, docs/methods/images.md)")
         mesh = f", mesh {self.myocardium_volume / 1000:.2f} mL" if self.n_points else ""
         lines.append(f"myocardium: {self.voxel_volume / 1000:.2f} mL of voxels, surface "
                      f"{self.surface_volume / 1000:.2f} mL ({self.surface_triangles} triangles){mesh}")
@@ -263,7 +269,8 @@ def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, pl
         info.planes.update(used)
         info.rules = {name: int((rule == i).sum()) for i, name in enumerate(
             ("undecided", "blood pool", "vessel", "cut plane", "facing a valve plane", "background"))}
-        codes = clean_codes(pts, faces, raw, min_area)
+        codes, closed, left = _closed_rims(pts, faces, raw, info.planes, float(img.spacing.max()), min_area)
+        info.rules["rim gap closed"], info.rules["rim gap left"] = closed, left
         empty = [CODES[i] for i in range(len(CODES)) if not (codes == i).any()]
         if empty:
             info.notes.append(f"image labelling left {', '.join(empty)} empty: ray casting instead")
@@ -280,6 +287,33 @@ def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, pl
         info.labelling = "ray casting (otrbm.meshing.labelling)" + ("" if mode == "ray casting" else
                                                                      " after the image rules failed")
     return codes
+
+
+def _closed_rims(pts: np.ndarray, faces: np.ndarray, raw: np.ndarray, planes: dict, spacing: float,
+                 min_area: float) -> tuple[np.ndarray, int, int]:
+    """``(codes, gap edges closed, gap edges left)``: the rims closed (:func:`close_rims`), then the patches
+    cleaned (:func:`clean_codes`); again while that leaves fewer gaps, at most ``CLOSE_ROUNDS`` times.
+
+    The clean-up removes a closing strip that is an island under ``min_area`` (a gap edge on its own), so
+    that gap opens again: those are the gaps left.
+    """
+    nb = face_neighbours(faces, len(pts))
+    centroids = pts[faces].mean(axis=1)
+
+    def closed_and_cleaned(codes: np.ndarray) -> tuple[np.ndarray, int, int]:
+        closing, n = close_rims(nb, centroids, codes, planes, spacing)
+        cleaned = clean_codes(pts, faces, closing, min_area)
+        return cleaned, n, close_rims(nb, centroids, cleaned, planes, spacing)[1]
+
+    codes, closed, left = closed_and_cleaned(raw)
+    for _ in range(CLOSE_ROUNDS - 1):
+        if left == 0:
+            break
+        again, _, left_again = closed_and_cleaned(codes)
+        if left_again >= left:
+            break
+        codes, left = again, left_again
+    return codes, closed, left
 
 
 @dataclass(frozen=True)
@@ -405,20 +439,25 @@ def segment_to_mesh(
 def _tetrahedralize(pts: np.ndarray, faces: np.ndarray, codes: np.ndarray, size: float, threads: int,
                     min_across: float, info: SegmentInfo) -> Mesh:
     """The shared surface -> mesh path. gmsh occasionally leaves a flat tet on these surfaces, or its volume
-    mesher stops on overlapping remeshed facets across a wall thinner than the size: then retried with
-    sizes graded to 3 elements across every wall, then also 3 % smaller (noted)."""
+    mesher stops on overlapping remeshed facets across a wall thinner than the size, or runs past its time
+    budget: then retried with the surface remeshed as one patch and the tags taken from the nearest labelled
+    face, then (patches again) with sizes graded to 3 elements across every wall, then also 3 % smaller
+    (each retry noted; a run past its budget is retried only the first time)."""
     graded = max(min_across, 3.0)
-    tries = [(size, min_across), (size, graded), (0.97 * size, graded)]
-    for i, (h, across) in enumerate(tries):
+    tries = [(False, size, min_across), (True, size, min_across), (False, size, graded), (False, 0.97 * size, graded)]
+    for i, (one, h, across) in enumerate(tries):
         try:
             return mesh_labelled_surface(pts, faces, codes, dict(enumerate(CODES)), h,
-                                         code_names=dict(enumerate(CODES)), threads=threads, min_across=across)
+                                         code_names=dict(enumerate(CODES)), threads=threads, min_across=across,
+                                         one_patch=one)
         except MeshError as exc:
-            if i == len(tries) - 1 or not ("degenerate" in str(exc) or "gmsh could not mesh" in str(exc)):
+            late = "time budget" in str(exc) and i == 0
+            if i == len(tries) - 1 or not (late or "degenerate" in str(exc) or "gmsh could not mesh" in str(exc)):
                 raise
-            h2, a2 = tries[i + 1]
+            one2, h2, a2 = tries[i + 1]
             info.notes.append(f"gmsh failed at size {h:.3g} mm, min_across {across:g} ({str(exc)[:50]}...): "
-                              f"retried at {h2:.3g} mm, min_across {a2:g}")
+                              f"retried at {h2:.3g} mm, min_across {a2:g}"
+                              + (", as one patch, tags from the nearest face" if one2 else ""))
     raise AssertionError("unreachable")  # pragma: no cover
 
 

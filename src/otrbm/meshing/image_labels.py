@@ -289,7 +289,9 @@ def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage
                   & (along >= VESSEL_FACING))
         code[vessel], rule[vessel] = v, 2
         facing = along >= FACING
-        across = (seen == -2) & near & facing & (np.abs(d) <= band) & (np.abs(d) < best)
+        # the fallback for a valve whose vessel label borders no face: where the label covers the wall top, the
+        # flat epicardium beside the rim faces across the plane too (biv-me phantoms: 200-250 mm² of it per valve)
+        across = (seen == -2) & near & facing & (np.abs(d) <= band) & (np.abs(d) < best) & (not vessel.any())
         if name in CUT_VALVES:
             flat = (plane.radial(centroids) <= plane.reach(h)) & facing & (np.abs(d) <= 0.5 * h) & ~blood
             code[flat], rule[flat] = v, 3
@@ -298,3 +300,38 @@ def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage
     stray = np.isin(seen, (3, 4, 5, 6)) & (rule == 0)  # a vessel far from its valve: epicardium
     code[stray], rule[stray] = 2, 5
     return code, rule, used
+
+
+#: endocardium that a valve's rim separates from the epicardium
+RIM_CAVITY: dict[str, str] = {"mv": "lv_endo", "av": "lv_endo", "tv": "rv_endo", "pv": "rv_endo"}
+
+
+def close_rims(neighbours: np.ndarray, centroids: np.ndarray, codes: np.ndarray, planes: dict[str, ValvePlane],
+               spacing: float) -> tuple[np.ndarray, int]:
+    """Close the gaps of the valve rims: ``(codes, gap edges closed)``.
+
+    Around an open valve the rim separates the endocardium from the epicardium, so the two never share an
+    edge there (none of the biv-me source meshes has such an edge). Where an endocardial face of a valve's
+    cavity and an epicardial face share an edge within that valve's rim reach of its orifice (the midpoint of
+    their centroids; the nearest such valve wins), both become that valve's rim: a steep part of an annulus,
+    or rim faces that the face rules or the patch clean-up lost. ``neighbours``: (K, 3) the face across each
+    edge (:func:`otrbm.meshing.image_surface.face_neighbours`); ``spacing``: the largest voxel size (mm).
+    """
+    codes = np.asarray(codes).copy()
+    f = np.repeat(np.arange(len(codes)), 3)
+    g = neighbours.reshape(-1)
+    gap = np.isin(codes[f], (CODES.index("lv_endo"), CODES.index("rv_endo"))) & (codes[g] == CODES.index("epi"))
+    f, g = f[gap], g[gap]
+    mid = 0.5 * (centroids[f] + centroids[g])
+    best, owner = np.full(len(f), np.inf), np.full(len(f), -1)
+    for name, plane in planes.items():
+        if plane.orifice is None or len(plane.orifice) == 0:
+            continue
+        reach = max(RIM_REACH if plane.rim_reach is None else plane.rim_reach, 3.0 * spacing)
+        dist, _ = cKDTree(plane.orifice).query(mid, distance_upper_bound=reach)
+        win = (codes[f] == CODES.index(RIM_CAVITY[name])) & (dist < best)
+        best[win], owner[win] = dist[win], CODES.index(name)
+    hit = owner >= 0
+    codes[f[hit]] = owner[hit]
+    codes[g[hit]] = owner[hit]
+    return codes, int(hit.sum())

@@ -153,10 +153,41 @@ def face_neighbours(faces: np.ndarray, n: int) -> np.ndarray:
     return nb.reshape(-1, 3)
 
 
+def pinched_vertices(faces: np.ndarray, neighbours: np.ndarray, code: np.ndarray) -> np.ndarray:
+    """Vertices around which one code covers two or more separate runs of faces: a patch that touches itself
+    (or another patch of its code) at a single vertex. There, four or more of the vertex's edges have that
+    code on one side and another on the other (one run: two such edges)."""
+    f = np.repeat(np.arange(len(faces)), 3)
+    g = neighbours.reshape(-1)
+    edge = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    cut = (code[f] != code[g]) & (f < g)  # every edge between two codes, once
+    ends, cf, cg = edge[cut], code[f[cut]], code[g[cut]]
+    top = int(code.max()) + 2
+    keys = np.concatenate([ends[:, 0], ends[:, 1], ends[:, 0], ends[:, 1]]) * top + np.concatenate(
+        [cf, cf, cg, cg]) + 1
+    uk, count = np.unique(keys, return_counts=True)
+    return np.unique(uk[count >= 4] // top)
+
+
+def _unpinch(faces: np.ndarray, code: np.ndarray, pinched: np.ndarray) -> None:
+    """Give every face around each pinched vertex the code most of them have (ties: the lowest), in place."""
+    at = np.isin(faces, pinched)
+    rows, cols = np.nonzero(at)
+    vertex = faces[rows, cols]
+    top = int(code.max()) + 2
+    uk, count = np.unique(vertex * top + code[rows] + 1, return_counts=True)
+    v, c = uk // top, uk % top - 1
+    order = np.lexsort((c, -count, v))
+    first = np.r_[True, v[order][1:] != v[order][:-1]]
+    code[rows] = c[order][first][np.searchsorted(v[order][first], vertex)]
+
+
 def clean_codes(points: np.ndarray, faces: np.ndarray, code: np.ndarray, min_area: float,
                 passes: int = 3) -> np.ndarray:
     """Face codes made into clean patches: undecided (-1) and minority faces take their neighbours' code,
-    then each connected patch under ``min_area`` mm² takes the code it borders most."""
+    then each connected patch under ``min_area`` mm² takes the code it borders most, and the faces around a
+    vertex where a code is pinched (:func:`pinched_vertices`) take the code most of them have, until neither
+    is left (gmsh's reparametrisation of the patches fails on both)."""
     nb = face_neighbours(faces, len(points))
     code = np.asarray(code, dtype=np.int64).copy()
     p = points[faces]
@@ -177,7 +208,11 @@ def clean_codes(points: np.ndarray, faces: np.ndarray, code: np.ndarray, min_are
         patch_area = np.bincount(comp, weights=area, minlength=ncomp)
         small = (patch_area[comp] < min_area) | (code < 0)
         if not small.any():
-            break
+            pinched = pinched_vertices(faces, nb, code)
+            if not len(pinched):
+                break
+            _unpinch(faces, code, pinched)
+            continue
         # the code each small patch borders most (by edge count), from faces outside the patch
         f = np.repeat(np.arange(k), 3)
         other = nb.ravel()

@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import LabelError
 from ..mesh.core import Mesh
@@ -34,6 +35,7 @@ def mesh_labelled_surface(
     threads: int = 1,
     min_across: float = 0.0,
     apices: bool = True,
+    one_patch: bool = False,
 ) -> Mesh:
     """Tetrahedral mesh (mm) of the solid bounded by ``triangles``, boundary faces tagged canonically.
 
@@ -42,6 +44,11 @@ def mesh_labelled_surface(
     (default ``code_<n>``). ``face_data_name``: keep each boundary face's code in
     ``mesh.face_data[face_data_name]`` (int32). ``size``/``min_across``/``threads``: see
     :func:`~otrbm.meshing.tetmesh.tetrahedralize`. ``apices``: add ``lv_apex``/``rv_apex``.
+
+    ``one_patch``: remesh the surface as one patch, keeping no boundary between codes, and give each
+    boundary face the code of the nearest input triangle (centroids): the fallback where gmsh cannot
+    remesh the patches (a thin wall next to a winding patch boundary can give crossing facets). The tag
+    boundaries then follow the new triangles, within one triangle of the input's.
     """
     codes = np.asarray(codes).reshape(-1)
     present = np.unique(codes)
@@ -50,7 +57,15 @@ def mesh_labelled_surface(
         raise LabelError(f"surface codes {unknown} have no canonical tag. Fix: map every code to one of "
                          f"{', '.join(CANONICAL_TAGS)}")
     names = {int(c): (code_names or {}).get(int(c), f"code_{int(c)}") for c in present}
-    raw = tetrahedralize(points, triangles, codes, names, size, threads=threads, min_across=min_across)
+    if one_patch:
+        raw = tetrahedralize(points, triangles, np.zeros(len(codes), dtype=np.int64), {0: "surface"}, size,
+                             threads=threads, min_across=min_across)
+        centroids = np.asarray(points)[np.asarray(triangles)].mean(axis=1)
+        _, nearest = cKDTree(centroids).query(raw.points[raw.faces].mean(axis=1))
+        raw.face_tags = codes[nearest]
+        present = np.unique(raw.face_tags)
+    else:
+        raw = tetrahedralize(points, triangles, codes, names, size, threads=threads, min_across=min_across)
     top = int(max(present.max(), 0)) + 1
     lut = np.full(top, -1, dtype=np.int32)
     for c in present:
@@ -66,3 +81,4 @@ def mesh_labelled_surface(
         face_data={} if face_data_name is None else {face_data_name: raw.face_tags.astype(np.int32)},
     )
     return add_apices(mesh) if apices else mesh
+
