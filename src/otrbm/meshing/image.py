@@ -299,20 +299,17 @@ def _closed_rims(pts: np.ndarray, faces: np.ndarray, raw: np.ndarray, planes: di
     """
     nb = face_neighbours(faces, len(pts))
     centroids = pts[faces].mean(axis=1)
-
-    def closed_and_cleaned(codes: np.ndarray) -> tuple[np.ndarray, int, int]:
-        closing, n = close_rims(nb, centroids, codes, planes, spacing)
-        cleaned = clean_codes(pts, faces, closing, min_area)
-        return cleaned, n, close_rims(nb, centroids, cleaned, planes, spacing)[1]
-
-    codes, closed, left = closed_and_cleaned(raw)
+    closing, closed = close_rims(nb, centroids, raw, planes, spacing)
+    codes = clean_codes(pts, faces, closing, min_area, neighbours=nb)
+    closing, left = close_rims(nb, centroids, codes, planes, spacing)
     for _ in range(CLOSE_ROUNDS - 1):
         if left == 0:
             break
-        again, _, left_again = closed_and_cleaned(codes)
+        again = clean_codes(pts, faces, closing, min_area, neighbours=nb)
+        closing_again, left_again = close_rims(nb, centroids, again, planes, spacing)
         if left_again >= left:
             break
-        codes, left = again, left_again
+        codes, closing, left = again, closing_again, left_again
     return codes, closed, left
 
 

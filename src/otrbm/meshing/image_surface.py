@@ -183,12 +183,13 @@ def _unpinch(faces: np.ndarray, code: np.ndarray, pinched: np.ndarray) -> None:
 
 
 def clean_codes(points: np.ndarray, faces: np.ndarray, code: np.ndarray, min_area: float,
-                passes: int = 3) -> np.ndarray:
+                passes: int = 3, neighbours: np.ndarray | None = None) -> np.ndarray:
     """Face codes made into clean patches: undecided (-1) and minority faces take their neighbours' code,
     then each connected patch under ``min_area`` mm² takes the code it borders most, and the faces around a
     vertex where a code is pinched (:func:`pinched_vertices`) take the code most of them have, until neither
-    is left (gmsh's reparametrisation of the patches fails on both)."""
-    nb = face_neighbours(faces, len(points))
+    is left (gmsh's reparametrisation of the patches fails on both). ``neighbours``: :func:`face_neighbours`,
+    if already computed."""
+    nb = face_neighbours(faces, len(points)) if neighbours is None else neighbours
     code = np.asarray(code, dtype=np.int64).copy()
     p = points[faces]
     area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
