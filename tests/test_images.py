@@ -476,21 +476,25 @@ def test_the_surface_meshed_as_one_patch_keeps_its_tags():
 
 
 def test_a_gmsh_run_past_its_budget_is_retried_once_as_one_patch(monkeypatch):
-    import otrbm.meshing.image as image
+    import otrbm.meshing.labelled_surface as labelled
     from otrbm.errors import MeshError
 
     calls = []
 
-    def late_with_patches(*args, **kw):
-        calls.append((args[4], kw["min_across"], kw["one_patch"]))
-        if kw["one_patch"] and len(calls) < 3:
+    def late_with_patches(*args):
+        size, min_across, one_patch = args[4], args[8], args[10]
+        calls.append((size, min_across, one_patch))
+        if one_patch and len(calls) < 3:
             return "one patch"
         raise MeshError("gmsh did not finish within its time budget of 600 s and was stopped")
 
-    monkeypatch.setattr(image, "mesh_labelled_surface", late_with_patches)
-    info = image.SegmentInfo("test", (1, 1, 1), (1.0, 1.0, 1.0), {}, {})
-    assert image._tetrahedralize(None, None, None, 1.5, 1, 0.0, info) == "one patch"
-    assert calls == [(1.5, 0.0, False), (1.5, 0.0, True)] and "as one patch" in info.notes[-1]
+    monkeypatch.setattr(labelled, "_mesh_once", late_with_patches)
+    notes = []
+    assert labelled.mesh_labelled_surface(None, None, None, {}, 1.5, notes=notes) == "one patch"
+    assert calls == [(1.5, 0.0, False), (1.5, 0.0, True)] and "as one patch" in notes[-1]
     with pytest.raises(MeshError, match="time budget"):  # late again at the one-patch try: the error, no more tries
-        image._tetrahedralize(None, None, None, 1.5, 1, 0.0, info)
+        labelled.mesh_labelled_surface(None, None, None, {}, 1.5)
     assert calls[2:] == [(1.5, 0.0, False), (1.5, 0.0, True)]
+    with pytest.raises(MeshError, match="time budget"):  # retries=False: one try
+        labelled.mesh_labelled_surface(None, None, None, {}, 1.5, retries=False)
+    assert len(calls) == 5

@@ -141,6 +141,7 @@ class BivmeInfo:
     n_points: int | None = None
     n_tets: int | None = None
     extra: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  #: e.g. a gmsh retry (:func:`mesh_labelled_surface`)
 
     def units_line(self) -> str:
         how = "as given" if self.units_how == "given" else f"auto-detected: {self.units_how}"
@@ -157,7 +158,7 @@ class BivmeInfo:
                          ("LV cavity", self.lv_cavity), ("RV cavity", self.rv_cavity)):
             if v is not None:
                 lines.append(f"{label} volume: {v / 1000.0:.1f} mL")
-        return lines
+        return lines + [f"note: {n}" for n in self.notes]
 
 
 # --------------------------------------------------------------------------- model files
@@ -408,19 +409,19 @@ def wall_enclosed_volume(surface: np.ndarray, model: BivmeModel) -> float:
 
 # --------------------------------------------------------------------------- meshing
 def mesh_bivme_surface(surface: np.ndarray, model: BivmeModel, size: float = 1.0, threads: int = 1,
-                       min_across: float = MIN_ACROSS) -> Mesh:
+                       min_across: float = MIN_ACROSS, notes: list[str] | None = None) -> Mesh:
     """Tetrahedral mesh of the wall of a (5810, 3) biv-me surface (mm), labelled with canonical tags.
 
     Boundary faces get ``lv_endo``, ``rv_endo``, ``epi``, ``mv``, ``av``, ``tv``, ``pv``
     (see the module table); ``face_data["bivme_region"]`` keeps the biv-me region code
     (index into :data:`BIVME_REGIONS`); ``lv_apex``/``rv_apex`` point sets come from
-    :func:`otrbm.meshing.landmarks.add_apices`.
+    :func:`otrbm.meshing.landmarks.add_apices`. gmsh retries, if any, are appended to ``notes``.
     """
     tri, region = model.wall()
     return mesh_labelled_surface(
         surface, tri, region, {BIVME_REGIONS.index(r): t for r, t in REGION_TAGS.items()}, size,
         code_names=dict(enumerate(BIVME_REGIONS)), face_data_name="bivme_region", threads=threads,
-        min_across=min_across,
+        min_across=min_across, notes=notes,
     )
 
 
@@ -453,7 +454,7 @@ def import_bivme(
             f"the shape's wall encloses {info.wall_volume / 1e3:.3g} mL ({info.units_line()}), not a heart's "
             f"myocardium (a human heart: {HUMAN_MIN_ML:g}-{MAX_VOLUME_ML:g} mL); the points look like {unit}. "
             f"Fix: pass --units {unit} (units='{unit}')")
-    mesh = mesh_bivme_surface(x, model, size=size, threads=threads, min_across=min_across)
+    mesh = mesh_bivme_surface(x, model, size=size, threads=threads, min_across=min_across, notes=info.notes)
     if not return_info:
         return mesh
     cav = cavity_volumes(x, model)

@@ -427,35 +427,12 @@ def segment_to_mesh(
                                  valve_planes=valve_planes, keep_largest=keep_largest, sigma=sigma,
                                  smoothing=smoothing, step=step)
     t = time.perf_counter()
-    mesh = _tetrahedralize(surf.points, surf.faces, surf.codes, size, threads, min_across, info)
+    mesh = mesh_labelled_surface(surf.points, surf.faces, surf.codes, dict(enumerate(CODES)), size,
+                                 code_names=dict(enumerate(CODES)), threads=threads, min_across=min_across,
+                                 notes=info.notes)
     info.seconds["tetrahedralize"] = time.perf_counter() - t
     info.myocardium_volume, info.n_points, info.n_tets = mesh.volume(), mesh.n_points, mesh.n_tets
     return (mesh, info) if return_info else mesh
-
-
-def _tetrahedralize(pts: np.ndarray, faces: np.ndarray, codes: np.ndarray, size: float, threads: int,
-                    min_across: float, info: SegmentInfo) -> Mesh:
-    """The shared surface -> mesh path. gmsh occasionally leaves a flat tet on these surfaces, or its volume
-    mesher stops on overlapping remeshed facets across a wall thinner than the size, or runs past its time
-    budget: then retried with the surface remeshed as one patch and the tags taken from the nearest labelled
-    face, then (patches again) with sizes graded to 3 elements across every wall, then also 3 % smaller
-    (each retry noted; a run past its budget is retried only the first time)."""
-    graded = max(min_across, 3.0)
-    tries = [(False, size, min_across), (True, size, min_across), (False, size, graded), (False, 0.97 * size, graded)]
-    for i, (one, h, across) in enumerate(tries):
-        try:
-            return mesh_labelled_surface(pts, faces, codes, dict(enumerate(CODES)), h,
-                                         code_names=dict(enumerate(CODES)), threads=threads, min_across=across,
-                                         one_patch=one)
-        except MeshError as exc:
-            late = "time budget" in str(exc) and i == 0
-            if i == len(tries) - 1 or not (late or "degenerate" in str(exc) or "gmsh could not mesh" in str(exc)):
-                raise
-            one2, h2, a2 = tries[i + 1]
-            info.notes.append(f"gmsh failed at size {h:.3g} mm, min_across {across:g} ({str(exc)[:50]}...): "
-                              f"retried at {h2:.3g} mm, min_across {a2:g}"
-                              + (", as one patch, tags from the nearest face" if one2 else ""))
-    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _side(masks: dict[str, np.ndarray], own: str, other: str):
