@@ -498,3 +498,12 @@ def test_a_gmsh_run_past_its_budget_is_retried_once_as_one_patch(monkeypatch):
     with pytest.raises(MeshError, match="time budget"):  # retries=False: one try
         labelled.mesh_labelled_surface(None, None, None, {}, 1.5, retries=False)
     assert len(calls) == 5
+
+    def fails(*args):
+        calls.append((args[4], args[8], args[10]))
+        raise MeshError("gmsh could not mesh the surface: HXT 3D mesh failed")
+
+    monkeypatch.setattr(labelled, "_mesh_once", fails)
+    with pytest.raises(MeshError, match="could not mesh"):  # already graded (biv-me): each run once
+        labelled.mesh_labelled_surface(None, None, None, {}, 1.5, min_across=3.0)
+    assert calls[5:] == [(1.5, 3.0, False), (1.5, 3.0, True), (1.455, 3.0, False)]

@@ -62,6 +62,7 @@ def mesh_labelled_surface(
     tries = [(one_patch, size, min_across)]
     if retries and not one_patch:
         tries += [(True, size, min_across), (False, size, graded), (False, 0.97 * size, graded)]
+        tries = list(dict.fromkeys(tries))  # already graded (biv-me): not the same run twice
     for i, (one, h, across) in enumerate(tries):
         try:
             return _mesh_once(points, triangles, codes, code_tags, h, code_names, face_data_name, threads, across,
