@@ -18,6 +18,7 @@ from conftest import DATA, shared_heart
 from otrbm.errors import LabelError, MeshFormatError, ParameterError
 from otrbm.io.images import LabelImage, label_image, read_label_image, write_label_image
 from otrbm.meshing.image import parse_labels, segment_surface, segment_to_mesh
+from otrbm.meshing.image_labels import VESSEL_BAND
 from otrbm.meshing.image_phantom import fill_closed, recovery, surface_recovery, tilted_affine, voxelise
 
 SPACING = 1.2
@@ -109,12 +110,34 @@ def test_surface_labels_and_cuts():
     assert max(rec.valve_error.values()) <= 2 * SPACING
     assert info.labelling.startswith("image")
     assert set(info.planes) == {"mv", "av", "tv", "pv"} and info.cut_voxels.keys() == {"av", "pv"}
-    assert info.rules["blood pool"] > 0 and info.rules["vessel"] + info.rules["cut plane"] > 0
+    # the myocardium ends at the aorta and PA labels (within VESSEL_BAND of the planes): nothing is cut, and the
+    # outflow rims are the faces bordering those labels
+    assert info.cut_voxels == {"av": 0, "pv": 0} and all(0.0 <= e <= VESSEL_BAND for e in info.cut_extent.values())
+    assert info.rules["blood pool"] > 0 and info.rules["vessel"] > 0 and info.rules["cut plane"] == 0
     # the rim reach was measured at every valve (here 4.8-10.2 mm: the wall + 1.5 voxels) and is reported
     assert all(2.0 < p.rim_reach < 20.0 for p in info.planes.values())
     assert sum("rim within" in line for line in info.summary()) == 4
     # every valve's vessel is labelled, so the fallback rule (facing a valve plane) labels nothing
     assert info.rules["facing a valve plane"] == 0
+
+
+def test_myocardium_running_on_past_the_aortic_valve_is_cut_at_the_plane():
+    # a sleeve of LV myocardium (2 voxels) around the aorta label, up to its end 6 mm beyond the valve: the
+    # myocardium runs on past the plane farther than VESSEL_BAND, so the LVOT is cut there and the cut face is
+    # the aortic rim. Left uncut, the sleeve adds ~1.4 % to the volume and moves the rim up the aorta.
+    import scipy.ndimage as ndi
+
+    img, heart = _image(), shared_heart(2.0)
+    sleeve = ndi.binary_dilation(img.data == 5, iterations=2) & (img.data == 0)
+    data = np.where(sleeve, 1, img.data)
+    surf, info = segment_surface(LabelImage(data, img.affine, "aorta in a myocardial sleeve"), size=2.0)
+    assert info.cut_extent["av"] > VESSEL_BAND and info.cut_voxels["av"] > 0 and info.rules["cut plane"] > 0
+    assert info.cut_voxels["pv"] == 0  # the pulmonary side is as before
+    assert any(line.startswith("outflow cut: av") and "beyond the plane" in line for line in info.summary())
+    rec = surface_recovery(heart, surf.points, surf.faces, surf.tag_names())
+    plain = surface_recovery(heart, _surface()[0].points, _surface()[0].faces, _surface()[0].tag_names())
+    assert abs(rec.volume_error - plain.volume_error) < 0.005 and rec.tag_agreement >= 0.95
+    assert rec.valve_error["av"] <= 2 * SPACING
 
 
 def _rim_gaps(surf, planes) -> int:

@@ -14,7 +14,8 @@ def register(sub) -> None:
         help="labelled tetrahedral biventricle from a label image (NIfTI, NRRD/MHA, .npz/.npy)",
         description="Select the biventricular myocardium of a label image, fit the valve planes to the interfaces "
         "of the blood pools with the aorta, pulmonary artery and atria, cut the outflow tracts flat at the aortic and "
-        "pulmonary planes, extract the surface (marching cubes, Taubin smoothing), label it from the image "
+        "pulmonary planes where the myocardium runs on more than 5 mm past them (a wall that ends at its "
+        "aorta/PA label is kept as it is), extract the surface (marching cubes, Taubin smoothing), label it from the image "
         "(endocardium: faces bordering the LV/RV blood pool; valve rims: faces bordering the aorta/PA/atria near "
         "their valve plane, or facing across it; the rest epicardium; ray casting where the blood pools are not "
         "labelled), tetrahedralise it at the target edge length and add the apices. World coordinates (mm) follow "

@@ -3,7 +3,8 @@
 :func:`segment_to_mesh` selects the biventricular myocardium of a label image (NIfTI,
 NRRD/MHA, ``.npz``, ``.npy`` or a numpy volume with its affine; :mod:`otrbm.io.images`), fits
 the four valve planes to the interfaces between the blood pools and the vessel / atrium
-labels, cuts the outflow tracts flat at the aortic and pulmonary planes, extracts the
+labels, cuts the outflow tracts flat at the aortic and pulmonary planes where the myocardium
+runs on past them (farther than ``VESSEL_BAND``; not where it ends at its vessel label), extracts the
 surface (marching cubes on a lightly smoothed indicator, Taubin smoothing: no
 shrinking), labels every face from what the image shows beyond it
 (:mod:`otrbm.meshing.image_labels`; unlabelled blood pools are derived from the background
@@ -33,6 +34,7 @@ from .image_labels import (
     CODES,
     CUT_VALVES,
     VALVE_LABELS,
+    VESSEL_BAND,
     ValvePlane,
     classify_faces,
     close_rims,
@@ -75,6 +77,9 @@ class SegmentInfo:
     planes: dict[str, ValvePlane] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     cut_voxels: dict[str, int] = field(default_factory=dict)
+    #: how far (mm) the myocardium reached beyond each outflow plane (cut only past ``VESSEL_BAND`` where the
+    #: vessel is labelled)
+    cut_extent: dict[str, float] = field(default_factory=dict)
     rules: dict[str, int] = field(default_factory=dict)
     surface_triangles: int = 0
     voxel_volume: float = 0.0  #: myocardial voxels × voxel volume
@@ -94,7 +99,9 @@ class SegmentInfo:
                  f"labelling: {self.labelling}"]
         lines += [f"valve {p.line()}" for p in self.planes.values()]
         if self.cut_voxels:
-            lines.append("outflow cut: " + ", ".join(f"{k} {v} voxels" for k, v in self.cut_voxels.items()))
+            lines.append("outflow cut: " + ", ".join(
+                f"{k} {v} voxels (the myocardium reached {self.cut_extent.get(k, 0.0):.1f} mm beyond the plane)"
+                for k, v in self.cut_voxels.items()))
         if self.rules:
             lines.append("face rules: " + ", ".join(f"{k} {v}" for k, v in self.rules.items())
                          + " (faces; rim gaps: edges, docs/methods/images.md)")
@@ -265,7 +272,8 @@ def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, pl
         p = pts[faces]
         n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-        raw, rule, used = classify_faces(p.mean(axis=1), n, img, groups, planes)
+        cut = tuple(v for v, n_cut in info.cut_voxels.items() if n_cut > 0)
+        raw, rule, used = classify_faces(p.mean(axis=1), n, img, groups, planes, cut)
         info.planes.update(used)
         info.rules = {name: int((rule == i).sum()) for i, name in enumerate(
             ("undecided", "blood pool", "vessel", "cut plane", "facing a valve plane", "background"))}
@@ -359,7 +367,9 @@ def segment_surface(
     for valve in CUT_VALVES:
         if valve in planes:
             own, other = ("lv", "rv") if valve == "av" else ("rv", "lv")
-            fld, info.cut_voxels[valve] = cut_field(fld, img, offset, planes[valve], _side(masks, own, other))
+            band = VESSEL_BAND if VALVE_LABELS[valve][1] in masks else None  # the vessel label caps the wall
+            fld, info.cut_voxels[valve], info.cut_extent[valve] = cut_field(fld, img, offset, planes[valve],
+                                                                            _side(masks, own, other), band)
     step = step if step is not None else max(1, int(min(MC_FACTOR * size, MC_SPACING) / float(img.spacing.min())
                                                       + 0.5))
     pts, faces, dropped = _surface(fld, img, offset, step, smoothing)

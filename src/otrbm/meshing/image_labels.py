@@ -175,12 +175,16 @@ def enclosed_pools(masks: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None
 
 
 def cut_field(field: np.ndarray, image: LabelImage, offset: np.ndarray, plane: ValvePlane,
-              side: Callable[[tuple[slice, ...]], np.ndarray]) -> tuple[np.ndarray, int]:
-    """Cut the smoothed myocardium ``field`` (level 0.5) flat at ``plane``, in place; returns (field, voxels cut).
+              side: Callable[[tuple[slice, ...]], np.ndarray], band: float | None = None,
+              ) -> tuple[np.ndarray, int, float]:
+    """Cut the smoothed myocardium ``field`` (level 0.5) flat at ``plane``, in place (with ``band``: only if the
+    myocardium runs on more than ``band`` mm beyond it); returns (field, voxels cut, how far (mm) it reached beyond).
 
     Within the plane's reach and on the ventricle's own ``side`` (``side(box)``: a boolean mask of a crop box),
     ``field = min(field, 0.5 - d / h)`` where ``d`` is the signed distance to the plane
-    and ``h`` the voxel size: the 0.5 level is exactly the plane there.
+    and ``h`` the voxel size: the 0.5 level is exactly the plane there. Nothing is cut when the myocardium
+    there reaches at most ``band`` beyond the plane (a wall that ends at its vessel label: ``VESSEL_BAND``,
+    within which annuli depart from their plane).
     """
     h = float(image.spacing.mean())
     reach = plane.reach(h)
@@ -190,18 +194,22 @@ def cut_field(field: np.ndarray, image: LabelImage, offset: np.ndarray, plane: V
     lo = np.maximum(np.floor(np.minimum(idx.min(axis=0), beyond)).astype(int) - 2, 0)
     hi = np.minimum(np.ceil(np.maximum(idx.max(axis=0), beyond)).astype(int) + 3, field.shape)
     if (hi <= lo).any():
-        return field, 0
+        return field, 0, 0.0
     box = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
     g = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), axis=-1) + offset
     x = image.world(g)
     d = plane.distance(x)
     zone = (plane.radial(x) <= reach) & (d > -2 * h) & side(box)
     sub = field[box]
+    wall = zone & (sub >= 0.5)
+    extent = max(float(d[wall].max()), 0.0) if wall.any() else 0.0
+    if band is not None and extent <= band:
+        return field, 0, extent
     g_plane = (0.5 - d / h).astype(field.dtype)
     cut = zone & (g_plane < sub)
     n_cut = int((cut & (sub >= 0.5)).sum())
     sub[cut] = g_plane[cut]
-    return field, n_cut
+    return field, n_cut, extent
 
 
 def rim_reach(plane: ValvePlane, centroids: np.ndarray, normals: np.ndarray, endo: np.ndarray, image: LabelImage,
@@ -238,12 +246,13 @@ def rim_reach(plane: ValvePlane, centroids: np.ndarray, normals: np.ndarray, end
 
 
 def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage, groups: dict[str, np.ndarray],
-                   planes: dict[str, ValvePlane]) -> tuple[np.ndarray, np.ndarray, dict[str, ValvePlane]]:
+                   planes: dict[str, ValvePlane], cut: tuple[str, ...] = CUT_VALVES,
+                   ) -> tuple[np.ndarray, np.ndarray, dict[str, ValvePlane]]:
     """Code (index into :data:`CODES`, -1 undecided) and rule number of every face (see docs/methods/images.md),
     and the planes as used: with the rim reach measured (:func:`rim_reach`) where it was not given.
 
     ``groups``: label name -> the label values of that name in ``image`` (``myo`` holds
-    all myocardial values). Rule numbers: 1 blood pool, 2 vessel, 3 cut plane,
+    all myocardial values); ``cut``: the valves whose outflow tract was cut at the plane. Rule numbers: 1 blood pool, 2 vessel, 3 cut plane,
     4 facing across a valve plane, 5 background (epi), 0 undecided.
     """
     h = float(image.spacing.mean())
@@ -292,7 +301,7 @@ def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage
         # the fallback for a valve whose vessel label borders no face: where the label covers the wall top, the
         # flat epicardium beside the rim faces across the plane too (biv-me phantoms: 200-250 mm² of it per valve)
         across = (seen == -2) & near & facing & (np.abs(d) <= band) & (np.abs(d) < best) & (not vessel.any())
-        if name in CUT_VALVES:
+        if name in cut:
             flat = (plane.radial(centroids) <= plane.reach(h)) & facing & (np.abs(d) <= 0.5 * h) & ~blood
             code[flat], rule[flat] = v, 3
         code[across], rule[across] = v, 4
