@@ -19,7 +19,13 @@ the same mesh (Φ's Dirichlet problem; assembly, set-up and solve, tol 1e-8, med
 is timed end to end (``otrbm fibers IN -o OUT -q``, process start to exit, median of 3 after an untimed
 run that writes the bytecode cache) with the
 input and output ``.vtu`` in each encoding (``OTRBM_VTU_COMPRESSION``): ``cli_s`` and
-``cli_ratio`` = ``cli_s`` / ``total_s`` (target ≤ 1.3); and ``otrbm --help`` (median of 5).
+``cli_ratio`` = ``cli_s`` / ``total_s`` (target ≤ 1.3); and ``otrbm --help`` (median of 5). Where the
+rest of the command's time goes (``cli.parts``): a bare interpreter's start (``python -c pass``), the
+imports the command makes (:data:`CLI_IMPORTS`, in a fresh interpreter, less its start), and, in this
+process (warm), reading the input, the mesh checks and writing the output in each encoding (median of 3).
+The markdown's ``import bound`` = (``total_s`` + start + imports) / ``total_s``: the CLI ratio with reading,
+checking and writing free; ``rest`` = what is left of the CLI's time (the method's first-call costs,
+``first_call_s`` − ``total_s``; making the output mesh; the interpreter's exit).
 Writes ``benchmarks/results/fibers.json`` and ``.md``. Targets (2 cores): ≤ 3 s at 80 k nodes,
 ≤ 90 s and ≤ 4 GB at 1 M.
 
@@ -138,6 +144,63 @@ def _user_env(**extra: str) -> dict:
     return {**env, **extra}
 
 
+#: what ``otrbm fibers`` imports (checked: the top-level packages it loads are numpy, scipy, vtkmodules, pyamg;
+#: and numba with its compiled sweep from ``COMPILED_SWEEP_MIN`` nodes on, :mod:`otrbm.fields.solvers`)
+CLI_IMPORTS = ("otrbm.cli.main", "otrbm.cli.cmd_fibers", "otrbm.io.vtk", "vtkmodules.vtkIOXML", "otrbm.mesh.checks",
+               "otrbm.rules.methods", "otrbm.rules.ot_rbm", "otrbm.fields.solvers", "pyamg", "scipy.sparse.csgraph")
+
+
+def _median_wall(cmd: list[str], repeats: int, env: dict) -> float:
+    import statistics
+
+    runs = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
+        runs.append(time.perf_counter() - t)
+    return statistics.median(runs)
+
+
+def _median_call(fn, repeats: int) -> float:
+    import statistics
+
+    runs = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        runs.append(time.perf_counter() - t)
+    return statistics.median(runs)
+
+
+def cli_parts(mesh, inputs: dict, repeats: int = 3) -> dict:
+    """Seconds of the command's steps other than the method (see the module docstring): ``{"start_s", "imports_s",
+    "<encoding>": {"read_s", "check_s", "write_s"}}``."""
+    import tempfile
+    from functools import partial
+
+    from otrbm.fields.solvers import COMPILED_SWEEP_MIN
+    from otrbm.io import read_mesh, write_mesh
+    from otrbm.mesh.checks import check_mesh
+    from otrbm.rules.methods import METHODS
+
+    modules = CLI_IMPORTS + (("otrbm.fields.relax_kernel",) if mesh.n_points >= COMPILED_SWEEP_MIN else ())
+    env = _user_env()
+    start = _median_wall([sys.executable, "-c", "pass"], 5, env)
+    imports = _median_wall([sys.executable, "-c", "import " + ", ".join(modules)], repeats, env) - start
+    method = METHODS["otrbm"]
+    params = method.load(None)
+    out = method.compute(mesh, params).to_mesh(mesh)
+    required = method.required_tags(params, mesh)
+    parts = {"start_s": start, "imports_s": imports, "modules": list(modules)}
+    with tempfile.TemporaryDirectory() as tmp:
+        for enc, src in inputs.items():
+            parts[enc] = {"read_s": _median_call(partial(read_mesh, src), repeats),
+                          "check_s": _median_call(partial(check_mesh, mesh, required), repeats),
+                          "write_s": _median_call(partial(write_mesh, out, Path(tmp) / "out.vtu", compression=enc),
+                                                  repeats)}
+    return parts
+
+
 def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
     """``otrbm fibers`` end to end per ``.vtu`` encoding (input written in it; median wall of ``repeats``)."""
     import statistics
@@ -147,10 +210,10 @@ def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
 
     exe = Path(sys.executable).with_name("otrbm")
     mesh = read_mesh(CACHE / f"{case}.vtu")
-    out = {}
+    out, inputs = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for enc in encodings:
-            src = Path(tmp) / f"in-{enc}.vtu"
+            src = inputs[enc] = Path(tmp) / f"in-{enc}.vtu"
             write_mesh(mesh, src, compression=enc)
             env = _user_env(OTRBM_VTU_COMPRESSION=enc)
             subprocess.run([str(exe), "fibers", str(src), "-o", str(Path(tmp) / "out.vtu"), "-q"], check=True,
@@ -167,7 +230,23 @@ def cli_times(case: str, encodings=("none", "lz4"), repeats: int = 3) -> dict:
             t = time.perf_counter()
             subprocess.run([str(exe), "--help"], check=True, capture_output=True, env=_user_env())
             helps.append(time.perf_counter() - t)
-    return {"encodings": out, "help_s": statistics.median(helps)}
+        parts = cli_parts(mesh, inputs)
+    return {"encodings": out, "help_s": statistics.median(helps), "parts": parts}
+
+
+def _parts_row(c: dict) -> str:
+    """One row of the table of the command's steps (values per encoding joined by " / ")."""
+    p, enc = c["cli"]["parts"], c["cli"]["encodings"]
+
+    def per_encoding(value) -> str:
+        return " / ".join(f"{value(e):.2f}" for e in enc)
+
+    fixed = c["total_s"] + p["start_s"] + p["imports_s"]
+    read, check, write = (per_encoding(lambda e, k=k: p[e][k]) for k in ("read_s", "check_s", "write_s"))
+    rest = per_encoding(lambda e: enc[e]["median_s"] - fixed - p[e]["read_s"] - p[e]["check_s"] - p[e]["write_s"])
+    return (f"| {c['case']} | {per_encoding(lambda e: enc[e]['median_s'])} | {c['total_s']:.2f} | "
+            f"{p['start_s']:.2f} | {p['imports_s']:.2f} | {read} | {check} | {write} | {rest} | "
+            f"{fixed / c['total_s']:.2f} |")
 
 
 def markdown(report: dict) -> str:
@@ -187,6 +266,14 @@ def markdown(report: dict) -> str:
         help_s = f"{c['cli']['help_s']:.2f}" if "cli" in c else "-"
         rows.append(f"| {c['case']} | {c['nodes']} | {c['total_s']:.2f} | {c['one_laplace_s']:.2f} | "
                     f"{c['ratio_to_one_laplace']:.2f} | {cli_s} | {ratio} | {help_s} | {c['peak_rss_mb']:.0f} |")
+    parted = [c for c in report["cases"] if "parts" in c.get("cli", {})]
+    if parted:
+        rows += ["", "Where the command's time goes (s; start and imports in fresh interpreters, read / check / write "
+                 "warm in the benchmark's process, per encoding none / lz4; `import bound`: the CLI ratio if "
+                 "reading, checking and writing were free):", "",
+                 "| case | CLI s | OT-RBM s | start | imports | read | check | write | rest | import bound |",
+                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows += [_parts_row(c) for c in parted]
     return "\n".join(rows) + "\n"
 
 
