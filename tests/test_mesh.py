@@ -259,6 +259,11 @@ def test_tet_faces_index_matches_find_faces_and_boundary_faces():
     faces, owner = index.boundary()
     ref_faces, ref_owner = boundary_faces(m.tets, m.n_points)
     assert np.array_equal(faces, ref_faces) and np.array_equal(owner, ref_owner)
+    # untagged boundary faces, against a set of sorted triples (tags given reversed, twice, or not at all)
+    tagged = np.vstack([m.faces[::3, ::-1], m.faces[::6], inner[:50]])
+    seen = {tuple(sorted(f)) for f in tagged.tolist()}
+    assert index.untagged(tagged) == sum(tuple(sorted(f)) not in seen for f in ref_faces.tolist()) > 0
+    assert index.untagged(m.faces[:0]) == len(ref_faces)
 
 
 def test_face_lookups_past_the_positional_key_range():

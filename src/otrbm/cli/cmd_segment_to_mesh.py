@@ -12,15 +12,15 @@ def register(sub) -> None:
     p = sub.add_parser(
         "segment-to-mesh",
         help="labelled tetrahedral biventricle from a label image (NIfTI, NRRD/MHA, .npz/.npy)",
-        description="Select the biventricular myocardium of a label image, fit the valve planes to the interfaces "
-        "of the blood pools with the aorta, pulmonary artery and atria, cut the outflow tracts flat at the aortic and "
-        "pulmonary planes where the myocardium runs on more than 5 mm past them (a wall that ends at its "
-        "aorta/PA label is kept as it is), extract the surface (marching cubes, Taubin smoothing), label it from the image "
+        description="Select the biventricular myocardium of a label image, fit the valve planes to the interfaces of "
+        "the blood pools with the aorta, pulmonary artery and atria, cut the outflow tracts flat at the aortic and "
+        "pulmonary planes where the myocardium runs on more than 5 mm past them (a wall that ends at its aorta/PA "
+        "label is kept as it is), extract the surface (marching cubes, Taubin smoothing), label it from the image "
         "(endocardium: faces bordering the LV/RV blood pool; valve rims: faces bordering the aorta/PA/atria near "
         "their valve plane, or facing across it; the rest epicardium; ray casting where the blood pools are not "
-        "labelled), tetrahedralise it at the target edge length and add the apices. World coordinates (mm) follow "
-        "the image's affine (NIfTI sform/qform; ITK's LPS turned into RAS). Prints the labels found, the valve "
-        "planes, every assumption and the volumes. NRRD/MHA need SimpleITK (pip install 'otrbm[images]').",
+        "labelled), tetrahedralise it at the target edge length and add the apices. World coordinates (mm) follow the "
+        "image's affine (NIfTI sform/qform; ITK's LPS turned into RAS). Prints the labels found, the valve planes, "
+        "every assumption and the volumes. NRRD/MHA need SimpleITK (pip install 'otrbm[images]').",
         epilog="examples:\n"
         "  otrbm segment-to-mesh labels.nii.gz -o heart.vtu\n"
         "  otrbm segment-to-mesh seg.nrrd --labels myo=1,lv_blood=2,rv_blood=3,aorta=4,pa=5,la=6,ra=7 -o heart.msh\n"

@@ -53,7 +53,7 @@ def outward_face_normals(mesh: Mesh, owner: np.ndarray) -> np.ndarray:
     n = 0.5 * np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
     ok = owner >= 0
     tets = mesh.tets[owner[ok]]
-    apex = p[tets].sum(axis=1) - p[f[ok]].sum(axis=1)  # the owner's fourth vertex (sum of 4 minus sum of 3)
+    apex = p[tets.sum(axis=1) - f[ok].sum(axis=1)]  # the owner's fourth vertex (its index: sum of 4 minus sum of 3)
     inward = np.einsum("ij,ij->i", n[ok], apex - p[f[ok, 0]]) > 0
     flip = np.zeros(len(f), dtype=bool)
     flip[np.flatnonzero(ok)[inward]] = True

@@ -192,10 +192,27 @@ class TetFaces:
             if len(single) == 0:
                 self._boundary = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
             else:
-                pos = np.minimum(np.searchsorted(single, self.keys), len(single) - 1)
-                sel = np.flatnonzero(single[pos] == self.keys)
-                self._boundary = sel, pos[sel]
+                cand = self._candidates()
+                pos = np.minimum(np.searchsorted(single, self.keys[cand]), len(single) - 1)
+                hit = single[pos] == self.keys[cand]
+                self._boundary = cand[hit], pos[hit]
         return self._boundary
+
+    def _candidates(self) -> np.ndarray:
+        """Ascending indices of the faces that can be boundary faces: all of them, or (positional keys) those whose
+        three nodes are all nodes of boundary faces, so that only those are looked up (at 1.1 M tets, 13 % of the
+        faces, and 0.17 -> 0.05 s)."""
+        if not self.positional:
+            return np.arange(len(self.keys))
+        single, n = self.boundary_keys, self.n
+        on = np.zeros(n, dtype=bool)
+        on[single // (n * n)] = True
+        on[(single // n) % n] = True
+        on[single % n] = True
+        b = on[self.tets]
+        count = b[:, 0].view(np.uint8) + b[:, 1].view(np.uint8) + b[:, 2].view(np.uint8) + b[:, 3].view(np.uint8)
+        # face j has the nodes other than j: all on the boundary if the tet has 4 there, or 3 and not node j
+        return np.flatnonzero(((count == 4)[:, None] | ((count == 3)[:, None] & ~b)).ravel())
 
     def _first_face(self, table: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For sorted unique ``table``: ``(keys found, lowest face index with that key)`` among all faces' ``keys``."""
@@ -242,7 +259,11 @@ class TetFaces:
         """How many boundary faces are none of ``faces`` (any orientation)."""
         if not self.positional:
             return int((match_rows(self.boundary()[0], faces, self.n) < 0).sum())
-        return int((~np.isin(self.boundary_keys, row_keys(faces, self.n))).sum())
+        if len(faces) == 0:
+            return len(self.boundary_keys)
+        q = np.sort(row_keys(faces, self.n))  # searched in ascending order: 10x faster than np.isin here
+        pos = np.minimum(np.searchsorted(q, self.boundary_keys), len(q) - 1)
+        return int((q[pos] != self.boundary_keys).sum())
 
 
 def unique_edges(tets: np.ndarray) -> np.ndarray:
@@ -318,14 +339,21 @@ def without_islands(tet_label: np.ndarray, tets: np.ndarray, n_points: int) -> n
 
 
 def face_components(faces: np.ndarray, n_points: int) -> tuple[int, np.ndarray]:
-    """Connected components of triangles sharing an edge. Returns ``(count, label per face)``."""
+    """Connected components of triangles sharing an edge. Returns ``(count, label per face)``, labels numbered by
+    their lowest face.
+
+    The graph is the face–edge incidence itself (face rows point to their three edges, numbered after the
+    faces), as in :func:`tet_components`: no face–face product (the three surfaces of the plausibility check,
+    CPU time: 0.045 -> 0.028 s at 81 k nodes, 0.24 -> 0.21 s at 248 k).
+    """
     k = len(faces)
     if k == 0:
         return 0, np.zeros(0, dtype=np.int64)
     edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
     key = edges[:, 0].astype(np.int64) * n_points + edges[:, 1]
-    _, inv = np.unique(key, return_inverse=True)
-    fid = np.repeat(np.arange(k), 3)
-    inc = sp.csr_matrix((np.ones(3 * k, dtype=np.int8), (fid, inv.reshape(-1))))
-    adj = inc @ inc.T
-    return connected_components(adj, directed=False)
+    unique, inv = np.unique(key, return_inverse=True)
+    size = k + len(unique)
+    indptr = np.concatenate([np.arange(0, 3 * k + 1, 3), np.full(len(unique), 3 * k)])
+    g = sp.csr_matrix((np.ones(3 * k, dtype=np.int8), k + inv.reshape(-1), indptr), shape=(size, size))
+    ncomp, label = connected_components(g, directed=True, connection="weak")
+    return int(ncomp), label[:k]

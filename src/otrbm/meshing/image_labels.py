@@ -252,8 +252,9 @@ def classify_faces(centroids: np.ndarray, normals: np.ndarray, image: LabelImage
     and the planes as used: with the rim reach measured (:func:`rim_reach`) where it was not given.
 
     ``groups``: label name -> the label values of that name in ``image`` (``myo`` holds
-    all myocardial values); ``cut``: the valves whose outflow tract was cut at the plane. Rule numbers: 1 blood pool, 2 vessel, 3 cut plane,
-    4 facing across a valve plane, 5 background (epi), 0 undecided.
+    all myocardial values); ``cut``: the valves whose outflow tract was cut at the plane (their flat cut
+    faces are rim: rule 3). Rule numbers: 1 blood pool, 2 vessel, 3 cut plane, 4 facing across a valve plane,
+    5 background (epi), 0 undecided.
     """
     h = float(image.spacing.mean())
     hmax = float(image.spacing.max())
