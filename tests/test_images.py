@@ -124,7 +124,7 @@ def test_surface_labels_and_cuts():
 def test_myocardium_running_on_past_the_aortic_valve_is_cut_at_the_plane():
     # a sleeve of LV myocardium (2 voxels) around the aorta label, up to its end 6 mm beyond the valve: the
     # myocardium runs on past the plane farther than VESSEL_BAND, so the LVOT is cut there and the cut face is
-    # the aortic rim. Left uncut, the sleeve adds ~1.4 % to the volume and moves the rim up the aorta.
+    # the aortic rim. Left uncut (measured with the band at 100 mm), the sleeve adds 2.9 % to the volume.
     import scipy.ndimage as ndi
 
     img, heart = _image(), shared_heart(2.0)

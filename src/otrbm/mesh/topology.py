@@ -200,8 +200,8 @@ class TetFaces:
 
     def _candidates(self) -> np.ndarray:
         """Ascending indices of the faces that can be boundary faces: all of them, or (positional keys) those whose
-        three nodes are all nodes of boundary faces, so that only those are looked up (at 1.1 M tets, 13 % of the
-        faces, and 0.17 -> 0.05 s)."""
+        three nodes are all nodes of boundary faces, so that only those are looked up (at 1.1 M tets 7 % of the faces,
+        and 0.19 -> 0.05 s CPU)."""
         if not self.positional:
             return np.arange(len(self.keys))
         single, n = self.boundary_keys, self.n
