@@ -60,6 +60,9 @@ MC_SPACING = 1.6
 MC_FACTOR = 1.25
 #: most rounds of closing the valve rims and cleaning the patches (see :func:`_closed_rims`)
 CLOSE_ROUNDS = 5
+#: smallest patch kept by the clean-up, in units of size²: a valve rim's (narrow bands, which the surface's
+#: resolution breaks into pieces) and every other label's
+RIM_PATCH, PATCH = 1.0, 2.25
 #: a heart is this many mm across (bounding-box diagonal); outside it the affine's units are wrong
 HEART_DIAGONAL_MM = (30.0, 600.0)
 
@@ -263,7 +266,7 @@ def _surface(field_: np.ndarray, img: LabelImage, offset: np.ndarray, step: int,
 
 
 def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, planes: dict, mode: str,
-           min_area: float, info: SegmentInfo) -> np.ndarray:
+           min_area: np.ndarray, info: SegmentInfo) -> np.ndarray:
     """Face codes (index into :data:`CODES`), with the ray-casting fallback; LabelError if a tag stays empty."""
     from .labelling import LabelReport, label_faces
 
@@ -298,7 +301,7 @@ def _label(pts: np.ndarray, faces: np.ndarray, img: LabelImage, groups: dict, pl
 
 
 def _closed_rims(pts: np.ndarray, faces: np.ndarray, raw: np.ndarray, planes: dict, spacing: float,
-                 min_area: float) -> tuple[np.ndarray, int, int]:
+                 min_area: np.ndarray) -> tuple[np.ndarray, int, int]:
     """``(codes, gap edges closed, gap edges left)``: the rims closed (:func:`close_rims`), then the patches
     cleaned (:func:`clean_codes`); again while that leaves fewer gaps, at most ``CLOSE_ROUNDS`` times.
 
@@ -377,7 +380,8 @@ def segment_surface(
         info.notes.append(f"{dropped} small surface piece(s) dropped")
     info.surface_triangles, info.surface_volume = len(faces), surface_volume(pts, faces)
     t2 = time.perf_counter()
-    codes = _label(pts, faces, img, groups, planes, mode, (1.5 * size) ** 2, info)
+    least = np.array([(RIM_PATCH if name in VALVE_LABELS else PATCH) * size**2 for name in CODES])
+    codes = _label(pts, faces, img, groups, planes, mode, least, info)
     info.seconds = {"read+masks": t1 - t0, "surface": t2 - t1, "labels": time.perf_counter() - t2}
     return ImageSurface(pts, faces, codes), info
 

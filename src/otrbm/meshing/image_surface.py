@@ -182,13 +182,13 @@ def _unpinch(faces: np.ndarray, code: np.ndarray, pinched: np.ndarray) -> None:
     code[rows] = c[order][first][np.searchsorted(v[order][first], vertex)]
 
 
-def clean_codes(points: np.ndarray, faces: np.ndarray, code: np.ndarray, min_area: float,
+def clean_codes(points: np.ndarray, faces: np.ndarray, code: np.ndarray, min_area: float | np.ndarray,
                 passes: int = 3, neighbours: np.ndarray | None = None) -> np.ndarray:
     """Face codes made into clean patches: undecided (-1) and minority faces take their neighbours' code,
-    then each connected patch under ``min_area`` mm² takes the code it borders most, and the faces around a
-    vertex where a code is pinched (:func:`pinched_vertices`) take the code most of them have, until neither
-    is left (gmsh's reparametrisation of the patches fails on both). ``neighbours``: :func:`face_neighbours`,
-    if already computed."""
+    then each connected patch under ``min_area`` mm² (one number, or one per code: ``min_area[code]``) takes
+    the code it borders most, and the faces around a vertex where a code is pinched (:func:`pinched_vertices`)
+    take the code most of them have, until neither is left (gmsh's reparametrisation of the patches fails on
+    both). ``neighbours``: :func:`face_neighbours`, if already computed."""
     nb = face_neighbours(faces, len(points)) if neighbours is None else neighbours
     code = np.asarray(code, dtype=np.int64).copy()
     p = points[faces]
@@ -207,7 +207,8 @@ def clean_codes(points: np.ndarray, faces: np.ndarray, code: np.ndarray, min_are
         g = sp.coo_matrix((np.ones(len(rows)), (rows, nb.ravel()[same.ravel()])), shape=(k, k))
         ncomp, comp = connected_components(g, directed=False)
         patch_area = np.bincount(comp, weights=area, minlength=ncomp)
-        small = (patch_area[comp] < min_area) | (code < 0)
+        least = min_area if np.ndim(min_area) == 0 else np.asarray(min_area)[np.maximum(code, 0)]
+        small = (patch_area[comp] < least) | (code < 0)
         if not small.any():
             pinched = pinched_vertices(faces, nb, code)
             if not len(pinched):
