@@ -196,8 +196,8 @@ def test_the_clean_up_keeps_smaller_rim_patches_than_other_patches():
     # two equal patches of 4 mm² on the top of a 10 mm box covered by epicardium: one tricuspid rim, one RV
     # endocardium. With the per-code minimum of segment_surface at size 1.5 mm (rims 2.25 mm², the rest
     # 5.06 mm²) the rim patch stays and the endocardial one joins the epicardium; one minimum for all removes both
-    from otrbm.meshing.image import PATCH, RIM_PATCH
-    from otrbm.meshing.image_labels import CODES, VALVE_LABELS
+    from otrbm.meshing.image import PATCH, min_patch_areas
+    from otrbm.meshing.image_labels import CODES
     from otrbm.meshing.image_surface import clean_codes
     from otrbm.meshing.shapes import box
 
@@ -210,8 +210,7 @@ def test_the_clean_up_keeps_smaller_rim_patches_than_other_patches():
     code[top & (c[:, 0] > 8.0) & (c[:, 1] > 8.0)] = rv
     area = m.face_areas(m.faces)
     assert area[code == tv].sum() == pytest.approx(4.0) and area[code == rv].sum() == pytest.approx(4.0)
-    least = np.array([(RIM_PATCH if name in VALVE_LABELS else PATCH) * 1.5**2 for name in CODES])
-    out = clean_codes(m.points, m.faces, code, least, passes=0)
+    out = clean_codes(m.points, m.faces, code, min_patch_areas(1.5), passes=0)
     assert (out[code == tv] == tv).all() and (out[code == rv] == epi).all() and (out[code == epi] == epi).all()
     assert (clean_codes(m.points, m.faces, code, PATCH * 1.5**2, passes=0) == epi).all()
 

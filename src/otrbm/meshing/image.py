@@ -380,10 +380,15 @@ def segment_surface(
         info.notes.append(f"{dropped} small surface piece(s) dropped")
     info.surface_triangles, info.surface_volume = len(faces), surface_volume(pts, faces)
     t2 = time.perf_counter()
-    least = np.array([(RIM_PATCH if name in VALVE_LABELS else PATCH) * size**2 for name in CODES])
-    codes = _label(pts, faces, img, groups, planes, mode, least, info)
+    codes = _label(pts, faces, img, groups, planes, mode, min_patch_areas(size), info)
     info.seconds = {"read+masks": t1 - t0, "surface": t2 - t1, "labels": time.perf_counter() - t2}
     return ImageSurface(pts, faces, codes), info
+
+
+def min_patch_areas(size: float) -> np.ndarray:
+    """(len(CODES),) smallest patch (mm²) the clean-up keeps per face code at target edge ``size`` (mm):
+    ``RIM_PATCH`` · size² for the valve rims, ``PATCH`` · size² for the rest."""
+    return np.array([(RIM_PATCH if name in VALVE_LABELS else PATCH) * size**2 for name in CODES])
 
 
 def _pools(img: LabelImage, groups: dict[str, list[int]], masks: dict[str, np.ndarray], offset: np.ndarray,
