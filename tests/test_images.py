@@ -502,7 +502,7 @@ def test_rim_reach_is_the_wall_thickness_at_the_orifice(wall):
 
 
 def test_the_surface_meshed_as_one_patch_keeps_its_tags():
-    # the last retry of segment_to_mesh: no tag boundary kept by gmsh, every boundary face takes the code of
+    # the first retry of mesh_labelled_surface: no tag boundary kept by gmsh, every boundary face takes the code of
     # the nearest labelled triangle; the tags stay where they were (nearest-face agreement with the surface)
     from otrbm.mesh.checks import check_mesh
     from otrbm.meshing.image_labels import CODES

@@ -114,4 +114,3 @@ def _mesh_once(points: np.ndarray, triangles: np.ndarray, codes: np.ndarray, cod
         face_data={} if face_data_name is None else {face_data_name: raw.face_tags.astype(np.int32)},
     )
     return add_apices(mesh) if apices else mesh
-
