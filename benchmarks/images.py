@@ -66,6 +66,7 @@ def run_case(heart: str, spacing: float, myo_only: bool = False) -> dict:
     import numpy as np
 
     import otrbm
+    from otrbm.mesh.wall_holes import genus
     from otrbm.meshing.image import segment_to_mesh
     from otrbm.meshing.image_phantom import recovery, tilted_affine, voxelise
 
@@ -89,6 +90,7 @@ def run_case(heart: str, spacing: float, myo_only: bool = False) -> dict:
         "volume_error_pct": 100 * rec.volume_error, "tag_agreement_pct": 100 * rec.tag_agreement,
         "tag_agreement_area_pct": 100 * rec.area_agreement,
         "valve_error_mm": rec.valve_error, "valve_error_voxels": {k: v / spacing for k, v in rec.valve_error.items()},
+        "genus": rec.genus, "source_genus": genus(src.faces), "wall_holes": rec.wall_holes,
         "otrbm_ok": ot, "otrbm_error": ot_error, "seconds_wall": wall, "seconds_cpu": cpu, "steps_s": info.seconds,
         "load_average_1min": os.getloadavg()[0],
     }
@@ -130,17 +132,19 @@ def markdown(result: dict) -> str:
              f"Cases: {result.get('selection', 'all hearts × all spacings')}. gmsh time budget per run "
              f"(`OTRBM_GMSH_SECONDS`, s): {result.get('gmsh_budget_s') or 'the default (600 + 1 ms per tet)'}.", "",
              "| heart | spacing mm | nodes | volume error % | tag agreement % (area) | valve-centre error mm "
-             "(mv, av, tv, pv) | max voxels | OT-RBM | wall s | CPU s |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "(mv, av, tv, pv) | max voxels | genus (source) | holes through the wall | OT-RBM | wall s | CPU s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in result["cases"]:
         if "error" in c:
-            lines.append(f"| {' '.join(c['args'])} | failed: {c['error']} |||||||||")
+            lines.append(f"| {' '.join(c['args'])} | failed: {c['error']} |||||||||||")
             continue
         ve = c["valve_error_mm"]
         lines.append(f"| {c['heart']} | {c['spacing_mm']} | {c['nodes']} | {c['volume_error_pct']:+.2f} | "
                      f"{c['tag_agreement_pct']:.1f} ({c['tag_agreement_area_pct']:.1f}) | "
                      f"{ve['mv']:.2f}, {ve['av']:.2f}, {ve['tv']:.2f}, {ve['pv']:.2f} | "
-                     f"{max(c['valve_error_voxels'].values()):.2f} | {'ok' if c['otrbm_ok'] else 'FAILED'} | "
+                     f"{max(c['valve_error_voxels'].values()):.2f} | "
+                     f"{c.get('genus', '-')} ({c.get('source_genus', '-')}) | "
+                     f"{c.get('wall_holes', '-')} | {'ok' if c['otrbm_ok'] else 'FAILED'} | "
                      f"{c['seconds_wall']:.1f} | {c['seconds_cpu']:.1f} |")
     retried = [c for c in result["cases"] if "error" not in c and any("retried" in n for n in c["notes"])]
     if retried:

@@ -443,6 +443,16 @@ def test_cli_segment_to_mesh(cli_mesh):
     assert not (d / "heart.xyz").exists() and not (d / "other.vtu").exists()
 
 
+def _tilted_cup(thick: float) -> np.ndarray:
+    """A spherical cup (radius 13 voxels) ``thick`` voxels thick on a tilted, stretched 40³ grid: one surface,
+    inside and out."""
+    g = np.stack(np.meshgrid(*[np.arange(40.0)] * 3, indexing="ij"), axis=-1) - 19.5
+    rot = np.linalg.qr(np.array([[1.0, 0.3, -0.5], [0.2, 1.0, 0.4], [-0.3, 0.1, 1.0]]))[0]
+    x = g @ rot.T * np.array([1.0, 1.1, 0.9])
+    r = np.linalg.norm(x, axis=-1)
+    return (r >= 13.0) & (r < 13.0 + thick) & (x[..., 2] < 6.0)
+
+
 @pytest.mark.parametrize("thick, step", [(1.0, 1), (2.0, 2)])
 def test_thin_tilted_wall_keeps_its_thickness(thick, step):
     # a spherical shell `thick` voxels thick on a tilted grid, marching-cubed on every `step`-th voxel (the
@@ -455,11 +465,7 @@ def test_thin_tilted_wall_keeps_its_thickness(thick, step):
     from otrbm.meshing.sizing import face_thickness
     from otrbm.meshing.surface import orient_components, self_intersections
 
-    g = np.stack(np.meshgrid(*[np.arange(40.0)] * 3, indexing="ij"), axis=-1) - 19.5
-    rot = np.linalg.qr(np.array([[1.0, 0.3, -0.5], [0.2, 1.0, 0.4], [-0.3, 0.1, 1.0]]))[0]
-    x = g @ rot.T * np.array([1.0, 1.1, 0.9])
-    r = np.linalg.norm(x, axis=-1)
-    mask = (r >= 13.0) & (r < 13.0 + thick) & (x[..., 2] < 6.0)  # a cup: one surface, inside and out
+    mask = _tilted_cup(thick)
     verts, faces, dropped = iso_surface(np.pad(ndi.gaussian_filter(mask.astype(np.float32), 0.6), 1), 0.5, step)
     assert dropped == 0  # the wall did not fall apart
     face_neighbours(faces, len(verts))  # closed manifold
@@ -553,3 +559,52 @@ def test_a_gmsh_run_past_its_budget_is_retried_once_as_one_patch(monkeypatch):
     with pytest.raises(MeshError, match="could not mesh"):  # already graded (biv-me): each run once
         labelled.mesh_labelled_surface(None, None, None, {}, 1.5, min_across=3.0)
     assert calls[5:] == [(1.5, 3.0, False), (1.5, 3.0, True), (1.455, 3.0, False)]
+
+
+@pytest.mark.parametrize("thick, step", [(1.0, 2), (1.5, 3)])
+def test_a_thin_wall_kept_has_no_holes_on_a_coarser_grid(thick, step):
+    # the cup of test_thin_tilted_wall_keeps_its_thickness, marched on every `step`-th voxel: sampled alone,
+    # the grid steps over the tilted wall in places (holes through it, each a handle of the surface); with the
+    # wall's voxels kept inside, none
+    import scipy.ndimage as ndi
+
+    from otrbm.mesh.wall_holes import genus
+    from otrbm.meshing.image_surface import iso_surface
+
+    mask = np.pad(_tilted_cup(thick), 1)
+    field = ndi.gaussian_filter(mask.astype(np.float32), 0.6)
+    before = field.copy()
+    assert genus(iso_surface(field, 0.5, step)[1]) > 0
+    verts, faces, dropped = iso_surface(field, 0.5, step, keep=mask)
+    assert genus(faces) == 0 and dropped == 0
+    assert np.array_equal(field, before)  # the caller's field is not changed
+
+
+def test_a_gap_through_the_rv_wall_is_closed():
+    # a channel through the RV free wall (the myocardium there set to background): the RV blood touches the
+    # outside. The gap is taken as myocardium (noted) and the wall kept closed: no loop where the endocardium
+    # meets the epicardium
+    import scipy.ndimage as ndi
+
+    from otrbm.mesh.wall_holes import contact_loops
+
+    img = _image()
+    data = img.data.copy()
+    rv_blood = data == 4
+    outer = (data == 2) & ndi.binary_dilation(data == 0)
+    planes = _fitted_planes(img)
+    idx = np.argwhere(outer)
+    x = img.world(idx.astype(float))
+    away = np.min([np.linalg.norm(x - p.centre, axis=1) for p in planes.values()], axis=0)
+    start = idx[np.argmax(away)]
+    blood = np.argwhere(rv_blood)
+    end = blood[np.argmin(np.linalg.norm(blood - start, axis=1))]
+    grid = np.argwhere(data == 2)
+    t = np.clip((grid - start) @ (end - start) / float((end - start) @ (end - start)), 0.0, 1.0)
+    channel = grid[np.linalg.norm(grid - (start + t[:, None] * (end - start)), axis=1) <= 1.0]
+    data[tuple(channel.T)] = 0
+    assert (ndi.binary_dilation(data == 4) & (data == 0)).any()  # the blood now touches the background
+    surf, info = segment_surface(LabelImage(data, img.affine, "gap"), size=2.0)
+    assert any("touching a blood pool away from the valves" in n for n in info.notes)
+    codes = np.asarray(surf.codes)
+    assert contact_loops(surf.points, surf.faces, np.isin(codes, [0, 1]), codes == 2) == []

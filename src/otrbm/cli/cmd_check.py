@@ -14,7 +14,9 @@ def register(sub) -> None:
         help="validate a mesh (orientation, degenerate tets, duplicates, components, tags)",
         description="Run every mesh check: NaN coordinates, inverted tets (re-oriented automatically), "
         "degenerate tets, duplicate or unreferenced nodes, disconnected parts, boundary faces that belong "
-        "to no tet, and required tags. Exit code 0 = usable, 1 = unusable, 2 = unreadable input.",
+        "to no tet, required tags; then plausibility: surfaces tagged the wrong way round, a size that is "
+        "not mm, a mirror image, and holes through the wall (an endocardium meeting the epicardium around a "
+        "closed loop: a warning). Exit code 0 = usable, 1 = unusable, 2 = unreadable input.",
         epilog="examples:\n  otrbm check heart.vtu\n  otrbm check heart.vtu --require fibers\n"
         "  otrbm check raw.vtu --fix -o clean.vtu   # merge duplicates, drop loose nodes, re-orient",
         formatter_class=argparse.RawDescriptionHelpFormatter,

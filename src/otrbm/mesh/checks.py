@@ -20,6 +20,7 @@ from ..errors import LabelError, MeshError, fmt_mm
 from . import plausibility
 from .core import Mesh
 from .topology import TET_EDGES, TetFaces, tet_components
+from .wall_holes import wall_hole_finding
 
 #: tets whose normalised volume 6√2·V / l_rms³ (1 for a regular tet) is below this are degenerate
 DEGENERATE_QUALITY = 1e-6
@@ -243,8 +244,10 @@ def _check_tags(mesh: Mesh, rep: CheckReport, required_tags: tuple[str, ...] | l
 
 
 def _check_plausibility(mesh: Mesh, rep: CheckReport, owner: np.ndarray, volume: float) -> None:
-    """Surfaces facing the wrong way, an implausible size for mm, a mirror image (:mod:`.plausibility`)."""
-    findings = [plausibility.scale_finding(mesh, volume), plausibility.handedness_finding(mesh)]
+    """Surfaces facing the wrong way, an implausible size for mm, a mirror image (:mod:`.plausibility`), holes
+    through the wall (:mod:`.wall_holes`)."""
+    findings = [plausibility.scale_finding(mesh, volume), plausibility.handedness_finding(mesh),
+                wall_hole_finding(mesh)]
     if len(owner):
         findings += plausibility.surface_sense(mesh, owner)
     for finding in filter(None, findings):

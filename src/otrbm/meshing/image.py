@@ -44,6 +44,7 @@ from .image_labels import (
     given_plane,
 )
 from .image_surface import clean_codes, face_neighbours, iso_surface, taubin
+from .image_walls import thin_wall, wall_gaps
 from .labelled_surface import mesh_labelled_surface
 from .surface import surface_volume
 
@@ -254,11 +255,12 @@ def _mode(masks: dict, planes: dict[str, ValvePlane], no_outflow: bool, notes: l
     return "ray casting"
 
 
-def _surface(field_: np.ndarray, img: LabelImage, offset: np.ndarray, step: int, smoothing: int
-             ) -> tuple[np.ndarray, np.ndarray, int]:
-    """World points, outward triangles and pieces dropped of the 0.5 level of ``field_``."""
+def _surface(field_: np.ndarray, img: LabelImage, offset: np.ndarray, step: int, smoothing: int,
+             keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """World points, outward triangles and pieces dropped of the 0.5 level of ``field_`` (``keep``: thin walls
+    kept, see :func:`~otrbm.meshing.image_surface.iso_surface`)."""
     pad = np.pad(field_, 1)
-    verts, faces, dropped = iso_surface(pad, 0.5, step)
+    verts, faces, dropped = iso_surface(pad, 0.5, step, None if keep is None else np.pad(keep, 1))
     pts = taubin(img.world(verts - 1 + offset), faces, smoothing)
     if surface_volume(pts, faces) < 0:
         faces = faces[:, [0, 2, 1]]
@@ -367,6 +369,7 @@ def segment_surface(
     info.voxel_volume = float(masks["myo"].sum()) * img.voxel_volume
     t1 = time.perf_counter()
     fld = ndi.gaussian_filter(masks["myo"].astype(np.float32), sigma) if sigma > 0 else masks["myo"].astype(np.float32)
+    uncut = fld.copy()
     for valve in CUT_VALVES:
         if valve in planes:
             own, other = ("lv", "rv") if valve == "av" else ("rv", "lv")
@@ -375,7 +378,11 @@ def segment_surface(
                                                                             _side(masks, own, other), band)
     step = step if step is not None else max(1, int(min(MC_FACTOR * size, MC_SPACING) / float(img.spacing.min())
                                                       + 0.5))
-    pts, faces, dropped = _surface(fld, img, offset, step, smoothing)
+    keep = thin_wall(masks, wall_gaps(img, masks, offset, planes, info.notes), step)
+    if keep is not None:
+        keep &= fld >= uncut  # not where a valve plane cut
+    del uncut
+    pts, faces, dropped = _surface(fld, img, offset, step, smoothing, keep=keep)
     if dropped:
         info.notes.append(f"{dropped} small surface piece(s) dropped")
     info.surface_triangles, info.surface_volume = len(faces), surface_volume(pts, faces)

@@ -25,6 +25,7 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import ParameterError
 from ..io.images import LabelImage, check_affine
 from ..mesh.core import Mesh
+from ..mesh.wall_holes import genus, wall_holes
 from .surface import TRI_EDGES
 
 #: the label numbers written by :func:`voxelise` (the default labels of ``segment_to_mesh``)
@@ -238,6 +239,8 @@ class Recovery:
     tag_agreement: float  #: fraction of result faces whose nearest source face has the same tag
     area_agreement: float  #: the same, weighted by face area
     valve_error: dict[str, float]  #: distance between the area-weighted rim centroids, per valve
+    genus: int = 0  #: of the result's boundary (a biventricle cut at its four valves: 2; :mod:`otrbm.mesh.wall_holes`)
+    wall_holes: int = 0  #: holes through the wall of the result (:func:`otrbm.mesh.wall_holes.wall_holes`)
 
 
 def _rim_centre(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -278,4 +281,5 @@ def recovery(source: Mesh, result: Mesh) -> Recovery:
     """Compare the tetrahedral ``result`` with ``source``: myocardial (tet) volume, tags by nearest face
     (centroids), valve centres."""
     rec = surface_recovery(source, result.points, result.faces, _names(result))
-    return Recovery(result.volume() / source.volume() - 1.0, rec.tag_agreement, rec.area_agreement, rec.valve_error)
+    return Recovery(result.volume() / source.volume() - 1.0, rec.tag_agreement, rec.area_agreement, rec.valve_error,
+                    genus(result.faces), len(wall_holes(result)))
