@@ -56,10 +56,10 @@ LABEL_NAMES: tuple[str, ...] = MYO_NAMES + ("lv_blood", "rv_blood", "aorta", "pa
 #: pieces of a label smaller than this fraction of it are dropped as noise (with a note)
 NOISE_FRACTION = 0.01
 #: marching cubes runs on a grid of about min(MC_FACTOR * size, MC_SPACING) mm, a whole number of voxels
-#: (gmsh remeshes at ``size`` anyway; more triangles only slow its reparametrisation down). A thin wall is
-#: kept at least one grid voxel thick (:mod:`.image_walls`): 1.6 mm (the value before) moved the thinnest biv-me
-#: rims at 0.5 mm voxels up to 1.2 mm farther than 1.2 mm does (docs/methods/images.md, step 4)
-MC_SPACING = 1.2
+#: (gmsh remeshes at ``size`` anyway; more triangles only slow its reparametrisation down); with blood pools,
+#: whose thin walls are kept at least one grid voxel thick (:mod:`.image_walls`), at most KEPT_MC_SPACING:
+#: 1.6 mm moved the thinnest biv-me rims at 0.5 mm voxels up to 1.2 mm farther (docs/methods/images.md, step 4)
+MC_SPACING, KEPT_MC_SPACING = 1.6, 1.2
 MC_FACTOR = 1.25
 #: most rounds of closing the valve rims and cleaning the patches (see :func:`_closed_rims`)
 CLOSE_ROUNDS = 5
@@ -378,8 +378,9 @@ def segment_surface(
             band = VESSEL_BAND if VALVE_LABELS[valve][1] in masks else None  # the vessel label caps the wall
             fld, info.cut_voxels[valve], info.cut_extent[valve] = cut_field(fld, img, offset, planes[valve],
                                                                             _side(masks, own, other), band)
-    step = step if step is not None else max(1, int(min(MC_FACTOR * size, MC_SPACING) / float(img.spacing.min())
-                                                      + 0.5 + 1e-9))  # a half rounds up (1.2 / 0.8 is 1.4999...)
+    grid = min(MC_FACTOR * size, KEPT_MC_SPACING if "lv_blood" in masks or "rv_blood" in masks else MC_SPACING)
+    # + 1e-9: a half rounds up (1.2 / 0.8 is 1.4999...)
+    step = step if step is not None else max(1, int(grid / float(img.spacing.min()) + 0.5 + 1e-9))
     keep = thin_wall(masks, wall_gaps(img, masks, offset, planes, info.notes), step)
     if keep is not None:
         keep &= fld >= uncut  # not where a valve plane cut
