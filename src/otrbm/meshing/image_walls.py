@@ -36,7 +36,7 @@ def thin_wall(masks: dict[str, np.ndarray], gaps: np.ndarray, step: int) -> np.n
 
 def _near(mask: np.ndarray, reach: int) -> np.ndarray:
     """Voxels within ``reach`` voxels (chessboard) of ``mask``: its dilation by a (2·reach + 1)³ cube, as three
-    one-dimensional maximum filters (the same as ``reach`` dilations by a 3³ cube; 2.5-3.5x faster on a 7 M-voxel
+    one-dimensional maximum filters (the same as ``reach`` dilations by a 3³ cube; 2.5-3.7x faster on a 7 M-voxel
     box)."""
     return ndi.maximum_filter(mask, size=2 * reach + 1, mode="constant", cval=False)
 
