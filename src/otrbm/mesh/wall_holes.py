@@ -51,7 +51,13 @@ def contact_loops(points: np.ndarray, faces: np.ndarray, a: np.ndarray, b: np.nd
     A piece of such edges is a loop when every node on it has exactly two of them; open pieces (where two
     surfaces meet and a third one starts) are not returned.
     """
-    edges, f1, f2 = _shared_edges(np.asarray(faces), len(points))
+    faces = np.asarray(faces)
+    on_a, on_b = np.zeros(len(points), dtype=bool), np.zeros(len(points), dtype=bool)
+    on_a[faces[a].ravel()], on_b[faces[b].ravel()] = True, True
+    # an edge where they meet has both nodes on both sets: only faces with two such nodes can hold one
+    near = np.flatnonzero((a | b) & ((on_a & on_b)[faces].sum(axis=1) >= 2))
+    edges, f1, f2 = _shared_edges(faces[near], len(points))
+    f1, f2 = near[f1], near[f2]
     touch = (a[f1] & b[f2]) | (b[f1] & a[f2])
     edges = edges[touch]
     if len(edges) == 0:
