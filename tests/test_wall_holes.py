@@ -42,20 +42,40 @@ def test_contact_loops_are_the_closed_ones_only():
     assert contact_loops(pts, faces, a & ~patch, b & ~patch) == []
 
 
+def _holed_heart():
+    """The built-in heart (3 mm) with a disc of its epicardium, farthest from any other tag, retagged lv_endo."""
+    m = shared_heart(3.0)
+    centres = m.points[m.faces].mean(axis=1)
+    epi = m.face_mask("epi")
+    far = np.argmax(cKDTree(centres[~epi]).query(centres[epi])[0])
+    disc = np.flatnonzero(epi & (np.linalg.norm(centres - centres[epi][far], axis=1) < 6.0))
+    m.face_tags = m.face_tags.copy()
+    m.face_tags[disc] = m.tags["lv_endo"]
+    return m
+
+
 def test_a_patch_of_endocardium_inside_the_epicardium_is_a_hole_through_the_wall():
     heart = shared_heart(3.0)
     assert wall_holes(heart) == [] and genus(heart.faces) == 3  # the built-in heart's boundary
     _, rep = check_mesh(heart)
     assert not any(f.code == "wall_holes" for f in rep.issues)
-    m = heart.copy()
-    centres = m.points[m.faces].mean(axis=1)
-    epi = m.face_mask("epi")
-    far = np.argmax(cKDTree(centres[~epi]).query(centres[epi])[0])  # the epicardium farthest from any other tag
-    dist = np.linalg.norm(centres - centres[epi][far], axis=1)
-    disc = np.flatnonzero(epi & (dist < 6.0))  # a disc of epicardium there, retagged lv_endo
-    m.face_tags = m.face_tags.copy()
-    m.face_tags[disc] = m.tags["lv_endo"]
+    m = _holed_heart()
     assert len(wall_holes(m)) == 1
     _, rep = check_mesh(m)
     found = [f for f in rep.issues if f.code == "wall_holes"]
     assert len(found) == 1 and found[0].severity == "warning" and "1 hole(s) through the wall" in found[0].message
+
+
+def test_an_importer_warns_about_holes_through_the_wall(tmp_path):
+    # the end of every importer (otrbm.cli.common.write_imported) says so before it writes the mesh
+    import io
+
+    from otrbm.cli.common import write_imported
+    from otrbm.cli.progress import Reporter
+
+    for holed, expected in ((False, 0), (True, 1)):
+        m = _holed_heart() if holed else shared_heart(3.0)
+        err = io.StringIO()
+        assert write_imported(m, str(tmp_path / "heart.vtu"), Reporter(stream=err), [], quiet=True) == 0
+        assert err.getvalue().count("hole(s) through the wall") == expected
+        assert (tmp_path / "heart.vtu").is_file()

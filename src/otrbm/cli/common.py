@@ -169,15 +169,17 @@ def note_mesh(mesh) -> None:
 
 
 def write_imported(mesh, output: str, reporter, summary: Iterable[str], quiet: bool) -> int:
-    """The end of every importer (import-bivme, segment-to-mesh, import-fourchamber): warn for a mirror image,
-    write ``mesh`` to ``output`` all or nothing, print the ``summary`` lines; returns exit code 0."""
+    """The end of every importer (import-bivme, segment-to-mesh, import-fourchamber): warn for a mirror image and
+    for holes through the wall, write ``mesh`` to ``output`` all or nothing, print the ``summary`` lines; returns
+    exit code 0."""
     from ..mesh.plausibility import handedness_finding
+    from ..mesh.wall_holes import wall_hole_finding
     from .outputs import OutputSet
 
     note_mesh(mesh)
-    mirror = handedness_finding(mesh)
-    if mirror is not None:
-        reporter.warn(mirror[3])
+    for finding in (handedness_finding(mesh), wall_hole_finding(mesh)):
+        if finding is not None:
+            reporter.warn(finding[3])
     with reporter.step(f"writing {output}"), OutputSet() as outs:
         outs.add_mesh(mesh, output)  # all or nothing: no file is left behind on failure
         outs.publish()
