@@ -26,7 +26,8 @@ ENDO_TAGS, EPI_TAGS = ("lv_endo", "rv_endo"), ("epi",)
 
 
 def genus(faces: np.ndarray) -> int:
-    """(2 − χ)/2 of a closed triangle surface (summed over its pieces: 1 − g each, so use it on one piece)."""
+    """The genus (2 − χ)/2 of a closed triangle surface, χ = V − E + F (meant for one closed piece: for several,
+    χ is the sum of their 2 − 2g)."""
     f = np.asarray(faces)
     if len(f) == 0:
         return 0

@@ -371,20 +371,21 @@ def segment_surface(
     info.voxel_volume = float(masks["myo"].sum()) * img.voxel_volume
     t1 = time.perf_counter()
     fld = ndi.gaussian_filter(masks["myo"].astype(np.float32), sigma) if sigma > 0 else masks["myo"].astype(np.float32)
-    uncut = fld.copy()
+    pools = "lv_blood" in masks or "rv_blood" in masks  # their thin walls are kept (image_walls)
+    uncut = fld.copy() if pools else None
     for valve in CUT_VALVES:
         if valve in planes:
             own, other = ("lv", "rv") if valve == "av" else ("rv", "lv")
             band = VESSEL_BAND if VALVE_LABELS[valve][1] in masks else None  # the vessel label caps the wall
             fld, info.cut_voxels[valve], info.cut_extent[valve] = cut_field(fld, img, offset, planes[valve],
                                                                             _side(masks, own, other), band)
-    grid = min(MC_FACTOR * size, KEPT_MC_SPACING if "lv_blood" in masks or "rv_blood" in masks else MC_SPACING)
+    grid = min(MC_FACTOR * size, KEPT_MC_SPACING if pools else MC_SPACING)
     # + 1e-9: a half rounds up (1.2 / 0.8 is 1.4999...)
     step = step if step is not None else max(1, int(grid / float(img.spacing.min()) + 0.5 + 1e-9))
-    keep = thin_wall(masks, wall_gaps(img, masks, offset, planes, info.notes), step)
-    if keep is not None:
-        keep &= fld >= uncut  # not where a valve plane cut
-    del uncut
+    keep = None
+    if pools:
+        keep = thin_wall(masks, wall_gaps(img, masks, offset, planes, info.notes), step) & (fld >= uncut)  # not cut
+        del uncut
     pts, faces, dropped = _surface(fld, img, offset, step, smoothing, keep=keep)
     if dropped:
         info.notes.append(f"{dropped} small surface piece(s) dropped")
