@@ -22,7 +22,8 @@ input and output ``.vtu`` in each encoding (``OTRBM_VTU_COMPRESSION``): ``cli_s`
 ``cli_ratio`` = ``cli_s`` / ``total_s`` (target ≤ 1.3); and ``otrbm --help`` (median of 5). Where the
 rest of the command's time goes (``cli.parts``): a bare interpreter's start (``python -c pass``), the
 imports the command makes (:data:`CLI_IMPORTS`, in a fresh interpreter, less its start), and, in this
-process (warm), reading the input, the mesh checks and writing the output in each encoding (median of 3).
+process (warm), reading the input, the mesh checks (the element checks before the method, and the others,
+which the command runs on a second thread beside it) and writing the output in each encoding (median of 3).
 The markdown's ``import bound`` = (``total_s`` + start + imports) / ``total_s``: the CLI ratio with reading,
 checking and writing free; ``rest`` = what is left of the CLI's time (the method's first-call costs,
 ``first_call_s`` − ``total_s``; making the output mesh; the interpreter's exit).
@@ -174,13 +175,14 @@ def _median_call(fn, repeats: int) -> float:
 
 def cli_parts(mesh, inputs: dict, repeats: int = 3) -> dict:
     """Seconds of the command's steps other than the method (see the module docstring): ``{"start_s", "imports_s",
-    "<encoding>": {"read_s", "check_s", "write_s"}}``."""
+    "<encoding>": {"read_s", "check_s", "check_beside_s", "write_s"}}`` (``check_s``: the element checks, before
+    the method; ``check_beside_s``: the other checks, which the command runs beside the method)."""
     import tempfile
     from functools import partial
 
     from otrbm.fields.solvers import COMPILED_SWEEP_MIN
     from otrbm.io import read_mesh, write_mesh
-    from otrbm.mesh.checks import check_mesh
+    from otrbm.mesh.checks import check_elements, check_rest
     from otrbm.rules.methods import METHODS
 
     modules = CLI_IMPORTS + (("otrbm.fields.relax_kernel",) if mesh.n_points >= COMPILED_SWEEP_MIN else ())
@@ -192,10 +194,12 @@ def cli_parts(mesh, inputs: dict, repeats: int = 3) -> dict:
     out = method.compute(mesh, params).to_mesh(mesh)
     required = method.required_tags(params, mesh)
     parts = {"start_s": start, "imports_s": imports, "modules": list(modules)}
+    volume = check_elements(mesh)[2]
     with tempfile.TemporaryDirectory() as tmp:
         for enc, src in inputs.items():
             parts[enc] = {"read_s": _median_call(partial(read_mesh, src), repeats),
-                          "check_s": _median_call(partial(check_mesh, mesh, required), repeats),
+                          "check_s": _median_call(partial(check_elements, mesh), repeats),
+                          "check_beside_s": _median_call(partial(check_rest, mesh, required, volume), repeats),
                           "write_s": _median_call(partial(write_mesh, out, Path(tmp) / "out.vtu", compression=enc),
                                                   repeats)}
     return parts
@@ -244,8 +248,9 @@ def _parts_row(c: dict) -> str:
     fixed = c["total_s"] + p["start_s"] + p["imports_s"]
     read, check, write = (per_encoding(lambda e, k=k: p[e][k]) for k in ("read_s", "check_s", "write_s"))
     rest = per_encoding(lambda e: enc[e]["median_s"] - fixed - p[e]["read_s"] - p[e]["check_s"] - p[e]["write_s"])
+    beside = f"{p[next(iter(enc))].get('check_beside_s', float('nan')):.2f}"
     return (f"| {c['case']} | {per_encoding(lambda e: enc[e]['median_s'])} | {c['total_s']:.2f} | "
-            f"{p['start_s']:.2f} | {p['imports_s']:.2f} | {read} | {check} | {write} | {rest} | "
+            f"{p['start_s']:.2f} | {p['imports_s']:.2f} | {read} | {check} | {beside} | {write} | {rest} | "
             f"{fixed / c['total_s']:.2f} |")
 
 
@@ -269,10 +274,11 @@ def markdown(report: dict) -> str:
     parted = [c for c in report["cases"] if "parts" in c.get("cli", {})]
     if parted:
         rows += ["", "Where the command's time goes (s; start and imports in fresh interpreters, read / check / write "
-                 "warm in the benchmark's process, per encoding none / lz4; `import bound`: the CLI ratio if "
-                 "reading, checking and writing were free):", "",
-                 "| case | CLI s | OT-RBM s | start | imports | read | check | write | rest | import bound |",
-                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                 "warm in the benchmark's process, per encoding none / lz4; `check`: the element checks, before the "
+                 "method; `beside`: the other checks, run on a second thread while the method runs, so not in `rest`; "
+                 "`import bound`: the CLI ratio if reading, checking and writing were free):", "",
+                 "| case | CLI s | OT-RBM s | start | imports | read | check | beside | write | rest | import bound |",
+                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     rows += [_parts_row(c) for c in parted]
     return "\n".join(rows) + "\n"
 

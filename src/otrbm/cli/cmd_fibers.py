@@ -92,8 +92,8 @@ def _run(args, reporter) -> int:
         if carp is None:
             raise ParameterError("--carp-regions needs --format carp (openCARP output). Fix: add --format carp")
     check_number("--apex-tol", args.apex_tol, 0.0, None, "mm", lo_open=True)
-    from ..mesh.checks import check_mesh
     from ..rules.methods import METHODS
+    from .checked import checked_compute
 
     method = METHODS[args.method]
     params = method.load(args.params)
@@ -105,14 +105,13 @@ def _run(args, reporter) -> int:
 
         mesh = set_apices(mesh, **parse_apex_args(args.apex), tol=args.apex_tol)
     method.require(mesh, params)  # LV-only meshes for the OT-RBM, missing tags: named, with the fix
-    with reporter.step("checking the mesh"):
-        mesh, report = check_mesh(mesh, method.required_tags(params, mesh))
-    for issue in report.issues:
-        if issue.severity != "error":
-            reporter.warn(issue.message)
-    report.raise_if_unusable()
-    with reporter.step(method.label):
-        result = method.compute(mesh, params)
+
+    def compute(checked):
+        with reporter.step(method.label):
+            return method.compute(checked, params)
+
+    # the element checks first, the rest beside the method (reported before anything is written)
+    mesh, result = checked_compute(reporter, mesh, method.required_tags(params, mesh), compute)
     out = result.to_mesh(mesh, cell_data=args.cell_data or carp is not None)
     with reporter.step(f"writing {args.output}"), OutputSet() as outs:
         outs.add_mesh(out, args.output)

@@ -7,11 +7,13 @@ inline, uncompressed by default, see :data:`COMPRESSIONS`) and read back lossles
 bit-exact, connectivity, tags, names, point sets and every data array with its dtype and shape.
 Boundary tags may also come from separate surface files (``surface=``, :mod:`otrbm.io.surface_tags`).
 
-Writing: VTK encodes the file in memory (:func:`encode_vtk`; its own file writer aborts the
-process when the disk fills up); Python checks the free space, writes a temporary file,
-reads it back (:func:`verify_vtk`) and renames it (:mod:`otrbm.io.atomic`). Legacy files are
+Writing: the file is encoded in memory (:func:`encode_vtk`: numpy for the default layout,
+:mod:`otrbm.io.vtu_binary`, else VTK, whose own file writer aborts the process when the disk
+fills up); Python checks the free space, writes a temporary file, reads its header back
+(:func:`verify_vtk`) and renames it (:mod:`otrbm.io.atomic`). Legacy files are
 written as file version 4.2 with their size in the title line (:mod:`otrbm.io.legacy_vtk`).
-Reading: :mod:`otrbm.io.vtk_read` (VTK's messages captured, truncated files refused).
+Reading: :mod:`otrbm.io.vtk_read` (the default layout decoded with numpy; other files by VTK, its
+messages captured; truncated files refused).
 Limitations: see ``docs/formats.md``.
 
 The names of those modules are re-exported here (where earlier versions defined them).
@@ -51,19 +53,19 @@ from .vtk_read import (  # noqa: F401 - re-exported
     first_error,
     read_dataset,
 )
+from .vtu_binary import encode_unstructured
 
 PathLike = str | os.PathLike
 
-#: ``.vtu`` encodings (binary XML). ``"none"`` (the default): base64 inline, uncompressed;
-#: ``"zlib"``: base64 inline, zlib level 1; ``"lz4"``: raw appended data, LZ4-compressed.
-#: ParaView, pyvista and VTK read all three; meshio reads ``"none"`` and ``"zlib"`` but not LZ4
-#: (and it misreads the field data, where the tag names live, of raw appended files without
-#: compression: offsets collide in its appended-data rewrite, so that layout is not offered).
-#: Measured on the 81 k-node heart with its fibres, 2 cores, encoding in memory / VTK reading /
-#: size: none 0.97 s / 1.1 s / 55.6 MB; zlib 1.9 s / 1.1 s / 29.3 MB (VTK's default level 5,
-#: otrbm's earlier default: 5.7 s / 1.9 s / 28.9 MB); lz4 0.17 s / 0.06 s / 26.7 MB. The default
-#: is the fastest layout every tool reads; ``OTRBM_VTU_COMPRESSION=lz4`` is 6x faster to write and
-#: 18x faster to read where meshio is not needed, ``zlib`` halves the files for archiving.
+#: ``.vtu`` encodings (binary XML). ``"none"`` (the default): base64 inline, uncompressed (encoded and
+#: decoded with numpy, :mod:`otrbm.io.vtu_binary`); ``"zlib"``: base64 inline, zlib level 1; ``"lz4"``: raw
+#: appended data, LZ4-compressed. ParaView, pyvista and VTK read all three; meshio reads ``"none"`` and
+#: ``"zlib"`` but not LZ4 (and it misreads the field data, where the tag names live, of raw appended files
+#: without compression: offsets collide in its appended-data rewrite, so that layout is not offered).
+#: Measured on the 81 k-node heart with its fibres (``benchmarks/results/vtu.md``, 2 cores), write / read /
+#: size: none 0.34 s / 0.47 s / 55.6 MB (through VTK: 0.90 s / 0.89 s); zlib 1.23 s / 0.80 s / 27.6 MB;
+#: lz4 0.28 s / 0.13 s / 25.8 MB. The default is the fastest layout every tool reads;
+#: ``OTRBM_VTU_COMPRESSION=lz4`` reads 3.6x faster where meshio is not needed, ``zlib`` halves the files.
 COMPRESSIONS = ("none", "zlib", "lz4")
 #: environment variable that sets the default of every ``.vtu`` write (e.g. ``zlib`` where meshio reads the files)
 ENV_COMPRESSION = "OTRBM_VTU_COMPRESSION"
@@ -119,12 +121,18 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
 
 def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output",
                compression: str | None = None) -> bytes:
-    """The file contents of a VTK data set (``.vtu``, ``.vtp`` or ``.vtk``), encoded in memory by VTK.
+    """The file contents of a VTK data set (``.vtu``, ``.vtp`` or ``.vtk``), encoded in memory (by numpy for
+    an unstructured grid in the default ``.vtu`` layout, :func:`~otrbm.io.vtu_binary.encode_unstructured`; else
+    by VTK).
 
     ``.vtu`` / ``.vtp``: binary XML (``compression``: one of :data:`COMPRESSIONS`), or ASCII XML;
     ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII.
     """
     suffix = suffix.lower()
+    if suffix == ".vtu" and binary and vtu_compression(compression, source) == "none":
+        data = encode_unstructured(dataset)  # VTK's layout, encoded with numpy (3x faster)
+        if data is not None:
+            return data
     if suffix in (".vtu", ".vtp"):
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
 

@@ -1,5 +1,7 @@
 """Reading VTK files (``.vtu .vtp .vtk .stl``) as data sets, through VTK.
 
+A ``.vtu`` file in the default layout (uncompressed inline binary) is decoded with numpy instead
+(:func:`otrbm.io.vtu_binary.decode_unstructured`, 2x faster), into the same VTK grid.
 VTK's messages are captured, not printed (:func:`captured_vtk_messages`): an unreadable
 file is a :class:`~otrbm.errors.MeshFormatError` quoting VTK's first error. A legacy
 ``.vtk`` file is first checked against its own header (:mod:`otrbm.io.legacy_vtk`), and
@@ -91,6 +93,11 @@ def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True):
     }
     if suffix not in readers:
         raise MeshFormatError(f"{path}: unsupported VTK extension {suffix!r}; expected one of {sorted(readers)}")
+    if suffix == ".vtu":
+        out = _decoded(path)
+        if out is not None:
+            check_complete(out, path)
+            return out if not wrap else _wrap(out)
     info = scan_file(path) if suffix == ".vtk" else None
     module, name = readers[suffix]
     reader = getattr(importlib.import_module(f"vtkmodules.{module}"), name)()
@@ -110,11 +117,27 @@ def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True):
             "supported mesh formats: .vtu .vtk .msh openCARP .pts/.elem"
         )
     check_complete(out, path, info)
-    if not wrap:
-        return out
+    return out if not wrap else _wrap(out)
+
+
+def _wrap(out):
     import pyvista as pv
 
     return pv.wrap(out)
+
+
+def _decoded(path: Path):
+    """The grid of a ``.vtu`` file in the uncompressed inline binary layout, decoded with numpy
+    (:func:`~otrbm.io.vtu_binary.decode_unstructured`), or ``None`` (VTK reads it)."""
+    from .vtu_binary import decode_unstructured, maybe_inline_binary
+
+    with path.open("rb") as fh:
+        if not maybe_inline_binary(fh.read(4096)):
+            return None
+        fh.seek(0)
+        data = fh.read()
+    grid = decode_unstructured(data)
+    return grid if grid is not None and grid.GetNumberOfPoints() > 0 else None
 
 
 def check_complete(out, path: PathLike, info: LegacyInfo | None = None) -> None:

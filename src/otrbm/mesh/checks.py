@@ -92,17 +92,38 @@ def tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 def check_mesh(mesh: Mesh, required_tags: tuple[str, ...] | list[str] = (),
                fix_orientation: bool = True) -> tuple[Mesh, CheckReport]:
-    """Run all checks. Returns ``(mesh, report)``; ``mesh`` has inverted tets fixed when allowed."""
+    """Run all checks. Returns ``(mesh, report)``; ``mesh`` has inverted tets fixed when allowed.
+
+    The same as :func:`check_elements` followed (where the elements are readable) by :func:`check_rest`."""
+    mesh, rep, volume = check_elements(mesh, fix_orientation)
+    if volume is not None:
+        rep.issues += check_rest(mesh, required_tags, volume).issues
+    return mesh, rep
+
+
+def check_elements(mesh: Mesh, fix_orientation: bool = True) -> tuple[Mesh, CheckReport, float | None]:
+    """The checks a solve cannot do without: indices in range, finite coordinates, degenerate and inverted
+    tets. Returns ``(mesh, report, myocardial volume in mm³)``, the volume ``None`` where the mesh cannot be
+    read further (then the report has the error)."""
     rep = CheckReport()
     if not _check_readable(mesh, rep):
-        return mesh, rep
+        return mesh, rep, None
     mesh, volume = _check_tets(mesh, rep, fix_orientation)
+    return mesh, rep, volume
+
+
+def check_rest(mesh: Mesh, required_tags: tuple[str, ...] | list[str], volume: float) -> CheckReport:
+    """The checks after :func:`check_elements` (on the mesh it returns, with its ``volume``): unreferenced and
+    duplicate nodes, disconnected parts, boundary faces, required tags, plausibility (orientation of the
+    surfaces, scale, mirror image, holes through the wall). They read the mesh only: a caller may run them
+    beside a solve (``otrbm fibers`` does) and report them before writing."""
+    rep = CheckReport()
     _check_nodes(mesh, rep)
     _check_components(mesh, rep)
     owner = _check_faces(mesh, rep, required_tags)
     _check_tags(mesh, rep, required_tags)
     _check_plausibility(mesh, rep, owner, volume)
-    return mesh, rep
+    return rep
 
 
 def _check_readable(mesh: Mesh, rep: CheckReport) -> bool:
