@@ -59,6 +59,11 @@ def grid_arrays(g) -> dict:
     return out
 
 
+def encoded(grid) -> bytes:
+    """The file of :func:`encode_unstructured` (its pieces joined)."""
+    return b"".join(encode_unstructured(grid))
+
+
 def vtk_encoded(grid) -> bytes:
     w = vtkXMLUnstructuredGridWriter()
     w.SetHeaderTypeToUInt64()
@@ -80,24 +85,26 @@ def test_base64_block_is_one_stream_of_count_and_bytes():
 
 
 def assert_same_arrays(ours: dict, theirs: dict) -> None:
+    """Equal arrays, of the same dtypes but for the cells' (``Int32`` or VTK's 64-bit ids)."""
     assert ours.keys() == theirs.keys()
     for k in ours:
         if k == "active":
             assert ours[k] == theirs[k]
             continue
-        assert ours[k].dtype == theirs[k].dtype and ours[k].shape == theirs[k].shape, k
+        assert ours[k].dtype == theirs[k].dtype or k in ("connectivity", "offsets"), k
+        assert ours[k].shape == theirs[k].shape, k
         assert np.array_equal(ours[k], theirs[k]), k
 
 
 def test_same_arrays_as_vtks_writer(grid, tmp_path):
-    ours = vtk_arrays(encode_unstructured(grid), tmp_path / "ours.vtu")
+    ours = vtk_arrays(encoded(grid), tmp_path / "ours.vtu")
     assert_same_arrays(ours, vtk_arrays(vtk_encoded(grid), tmp_path / "vtk.vtu"))
-    assert len(ours) > 20 and "point:p_uint64" in ours
+    assert len(ours) > 20 and "point:p_uint64" in ours and ours["connectivity"].dtype == np.int32
     assert ours["point:fiber"].shape[1] == 3 and ours["point:tensor"].shape[1] == 9
 
 
 def test_decoded_as_vtk_reads_it(grid, tmp_path):
-    for data in (encode_unstructured(grid), vtk_encoded(grid)):  # ours, and VTK's (ranges, information keys)
+    for data in (encoded(grid), vtk_encoded(grid)):  # ours, and VTK's (ranges, information keys)
         assert b"L2_NORM_RANGE" in data or b"RangeMin" not in data
         decoded = decode_unstructured(data)
         assert decoded is not None
@@ -120,7 +127,7 @@ def test_meshios_uncompressed_file_is_decoded(tmp_path):
 
 def test_other_layouts_are_left_to_vtk(tmp_path):
     m = box(2, 1.0)
-    good = encode_unstructured(to_vtk(m))
+    good = encoded(to_vtk(m))
     for compression in ("zlib", "lz4"):
         write_mesh(m, tmp_path / f"{compression}.vtu", compression=compression)
         assert decode_unstructured((tmp_path / f"{compression}.vtu").read_bytes()) is None
@@ -155,7 +162,7 @@ def test_files_read_back_by_otrbm_meshio_and_pyvista(tmp_path):
 def test_names_are_escaped(tmp_path):
     m = box(2, 1.0)
     m.point_data['a "b" & <c>'] = np.arange(m.n_points, dtype=np.int32)  # VTK's own writer leaves these bare
-    data = encode_unstructured(to_vtk(m))
+    data = encoded(to_vtk(m))
     assert np.array_equal(vtk_arrays(data, tmp_path / "q.vtu")['point:a "b" & <c>'], np.arange(m.n_points))
 
 

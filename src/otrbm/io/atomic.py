@@ -101,14 +101,16 @@ def incomplete_write(target: PathLike, problem: str) -> WriteError:
     )
 
 
-def write_data(path: PathLike, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` in chunks (a ``str`` is UTF-8 encoded chunk by chunk); no extra copy."""
+def write_data(path: PathLike, data: bytes | str | list[bytes]) -> None:
+    """Write ``data`` (or the pieces of a list, one after the other) to ``path`` in chunks (a ``str`` is UTF-8
+    encoded chunk by chunk); no extra copy."""
     with open(path, "wb") as fh:
-        if isinstance(data, str):
-            fh.writelines(data[i : i + _CHUNK].encode("utf-8") for i in range(0, len(data), _CHUNK))
-        else:
-            view = memoryview(data)
-            fh.writelines(view[i : i + _CHUNK] for i in range(0, len(view), _CHUNK))
+        for piece in data if isinstance(data, list) else [data]:
+            if isinstance(piece, str):
+                fh.writelines(piece[i : i + _CHUNK].encode("utf-8") for i in range(0, len(piece), _CHUNK))
+            else:
+                view = memoryview(piece)
+                fh.writelines(view[i : i + _CHUNK] for i in range(0, len(view), _CHUNK))
 
 
 # ------------------------------------------------------------------ one file

@@ -107,13 +107,14 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
     suffix = path.suffix.lower()
     check_reserved(mesh, str(path))
     grid = to_vtk(mesh)
-    data = encode_vtk(grid, suffix, binary=binary, source=str(path), compression=compression)
-    check_space(path, len(data))
+    data = encode_pieces(grid, suffix, binary=binary, source=str(path), compression=compression)
+    size = sum(map(len, data))
+    check_space(path, size)
     n_points, n_cells = grid.GetNumberOfPoints(), grid.GetNumberOfCells()
     del grid
 
     def verify(tmp: Path) -> None:
-        verify_vtk(tmp, path, n_points, n_cells, expected_size=len(data))
+        verify_vtk(tmp, path, n_points, n_cells, expected_size=size)
 
     with atomic_path(path, verify=verify) as tmp:
         write_data(tmp, data)
@@ -121,18 +122,25 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
 
 def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output",
                compression: str | None = None) -> bytes:
-    """The file contents of a VTK data set (``.vtu``, ``.vtp`` or ``.vtk``), encoded in memory (by numpy for
-    an unstructured grid in the default ``.vtu`` layout, :func:`~otrbm.io.vtu_binary.encode_unstructured`; else
-    by VTK).
+    """The file contents of a VTK data set (``.vtu``, ``.vtp`` or ``.vtk``), encoded in memory: the pieces of
+    :func:`encode_pieces` joined."""
+    return b"".join(encode_pieces(dataset, suffix, binary, source, compression))
+
+
+def encode_pieces(dataset, suffix: str, binary: bool = True, source: str = "output",
+                  compression: str | None = None) -> list[bytes]:  # long: VTK's writer set up per format
+    """The file contents of a VTK data set as pieces to write one after the other: by numpy for an unstructured
+    grid in the default ``.vtu`` layout (:func:`~otrbm.io.vtu_binary.encode_unstructured`), else one piece
+    encoded by VTK.
 
     ``.vtu`` / ``.vtp``: binary XML (``compression``: one of :data:`COMPRESSIONS`), or ASCII XML;
     ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII.
     """
     suffix = suffix.lower()
     if suffix == ".vtu" and binary and vtu_compression(compression, source) == "none":
-        data = encode_unstructured(dataset)  # VTK's layout, encoded with numpy (3x faster)
-        if data is not None:
-            return data
+        pieces = encode_unstructured(dataset)  # VTK's layout, encoded with numpy (3x faster)
+        if pieces is not None:
+            return pieces
     if suffix in (".vtu", ".vtp"):
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
 
@@ -180,7 +188,7 @@ def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output"
         title = legacy_title(0).encode()
         if data.find(title, 0, 256) >= 0:  # record the size (same width: the size does not change)
             data = data.replace(title, legacy_title(len(data)).encode(), 1)
-    return data
+    return [data]
 
 
 _PIECE = re.compile(rb'<Piece\b[^>]*?NumberOfPoints="(\d+)"[^>]*?NumberOfCells="(\d+)"')

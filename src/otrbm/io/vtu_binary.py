@@ -4,7 +4,9 @@ The bytes are VTK's own layout for that mode (``vtkXMLUnstructuredGridWriter`` w
 no compressor, ``UInt64`` headers): each ``DataArray`` holds one base64 stream of an 8-byte byte count and
 the array's raw bytes, in native byte order. VTK, ParaView, pyvista and meshio read it as they read VTK's
 file. What VTK adds and no reader needs is left out: the ``RangeMin``/``RangeMax`` attributes and the
-``L2_NORM_RANGE`` information keys (readers compute ranges when they need them).
+``L2_NORM_RANGE`` information keys (readers compute ranges when they need them). The connectivity and
+offsets are written as ``Int32`` below 2³¹ entries (VTK writes its 64-bit ids; every reader converts):
+a quarter less to encode and decode.
 
 Why not VTK's writer and reader: their base64 coding is the slow part of a write and a read. On the fibre files
 of the 81 k / 248 k-node hearts (55.6 / 174.6 MB; ``benchmarks/results/vtu.md``) encoding in memory took
@@ -80,9 +82,9 @@ def _active(data) -> str:
     return out
 
 
-def encode_unstructured(grid) -> bytes | None:  # long: the file's sections in order
-    """The ``.vtu`` file of a ``vtkUnstructuredGrid`` (see the module docstring), or ``None`` where VTK must
-    encode it."""
+def encode_unstructured(grid) -> list[bytes] | None:  # long: the file's sections in order
+    """The ``.vtu`` file of a ``vtkUnstructuredGrid`` (see the module docstring) as pieces to write one after the
+    other (joining them would copy the file once more), or ``None`` where VTK must encode it."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     cells = grid.GetCells()
@@ -119,11 +121,12 @@ def encode_unstructured(grid) -> bytes | None:  # long: the file's sections in o
     parts.append(b"      <Points>\n")
     parts += _array("Points", points, " " * 8)
     parts.append(b"      </Points>\n      <Cells>\n")
-    for name, values in (("connectivity", connectivity), ("offsets", offsets.astype(connectivity.dtype, copy=False)),
-                         ("types", types)):
+    index = np.int32 if len(connectivity) < 2**31 and len(points) < 2**31 else connectivity.dtype
+    for name, values in (("connectivity", connectivity.astype(index, copy=False)),
+                         ("offsets", offsets.astype(index, copy=False)), ("types", types)):
         parts += _array(name, values, " " * 8)
     parts.append(b"      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n")
-    return b"".join(parts)
+    return parts
 
 
 # ------------------------------------------------------------------ reading
