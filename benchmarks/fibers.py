@@ -21,7 +21,8 @@ run that writes the bytecode cache) with the
 input and output ``.vtu`` in each encoding (``OTRBM_VTU_COMPRESSION``): ``cli_s`` and
 ``cli_ratio`` = ``cli_s`` / ``total_s`` (target ≤ 1.3); and ``otrbm --help`` (median of 5). Where the
 rest of the command's time goes (``cli.parts``): a bare interpreter's start (``python -c pass``), the
-imports the command makes (:data:`CLI_IMPORTS`, in a fresh interpreter, less its start), and, in this
+imports the command makes per encoding (:data:`CLI_IMPORTS`, plus :data:`VTK_IMPORTS` for files not in the default
+layout; in a fresh interpreter, less its start), and, in this
 process (warm), reading the input, the mesh checks (the element checks before the method, and the others,
 which the command runs on a second thread beside it) and writing the output in each encoding (median of 3).
 The markdown's ``import bound`` = (``total_s`` + start + imports) / ``total_s``: the CLI ratio with reading,
@@ -145,10 +146,12 @@ def _user_env(**extra: str) -> dict:
     return {**env, **extra}
 
 
-#: what ``otrbm fibers`` imports (checked: the top-level packages it loads are numpy, scipy, vtkmodules, pyamg;
-#: and numba with its compiled sweep from ``COMPILED_SWEEP_MIN`` nodes on, :mod:`otrbm.fields.solvers`)
-CLI_IMPORTS = ("otrbm.cli.main", "otrbm.cli.cmd_fibers", "otrbm.io.vtk", "vtkmodules.vtkIOXML", "otrbm.mesh.checks",
-               "otrbm.rules.methods", "otrbm.rules.ot_rbm", "otrbm.fields.solvers", "pyamg", "scipy.sparse.csgraph")
+#: what ``otrbm fibers`` imports (checked: the top-level packages it loads are numpy, scipy, pyamg; and numba with
+#: its compiled sweep from ``COMPILED_SWEEP_MIN`` nodes on, :mod:`otrbm.fields.solvers`); with files in the default
+#: ``.vtu`` layout no VTK (:mod:`otrbm.io.vtu_binary`), with compressed ones also :data:`VTK_IMPORTS`
+CLI_IMPORTS = ("otrbm.cli.main", "otrbm.cli.cmd_fibers", "otrbm.io.vtk", "otrbm.mesh.checks", "otrbm.rules.methods",
+               "otrbm.rules.ot_rbm", "otrbm.fields.solvers", "pyamg", "scipy.sparse.csgraph")
+VTK_IMPORTS = ("vtkmodules.vtkIOXML", "vtkmodules.vtkCommonDataModel", "vtkmodules.util.numpy_support")
 
 
 def _median_wall(cmd: list[str], repeats: int, env: dict) -> float:
@@ -174,9 +177,9 @@ def _median_call(fn, repeats: int) -> float:
 
 
 def cli_parts(mesh, inputs: dict, repeats: int = 3) -> dict:
-    """Seconds of the command's steps other than the method (see the module docstring): ``{"start_s", "imports_s",
-    "<encoding>": {"read_s", "check_s", "check_beside_s", "write_s"}}`` (``check_s``: the element checks, before
-    the method; ``check_beside_s``: the other checks, which the command runs beside the method)."""
+    """Seconds of the command's steps other than the method (see the module docstring): ``{"start_s",
+    "<encoding>": {"imports_s", "read_s", "check_s", "check_beside_s", "write_s"}}`` (``check_s``: the element
+    checks, before the method; ``check_beside_s``: the other checks, which the command runs beside the method)."""
     import tempfile
     from functools import partial
 
@@ -188,16 +191,18 @@ def cli_parts(mesh, inputs: dict, repeats: int = 3) -> dict:
     modules = CLI_IMPORTS + (("otrbm.fields.relax_kernel",) if mesh.n_points >= COMPILED_SWEEP_MIN else ())
     env = _user_env()
     start = _median_wall([sys.executable, "-c", "pass"], 5, env)
-    imports = _median_wall([sys.executable, "-c", "import " + ", ".join(modules)], repeats, env) - start
+    imports = {enc: _median_wall([sys.executable, "-c", "import " + ", ".join(modules + (VTK_IMPORTS if enc != "none"
+                                                                                        else ()))], repeats, env)
+               - start for enc in inputs}
     method = METHODS["otrbm"]
     params = method.load(None)
     out = method.compute(mesh, params).to_mesh(mesh)
     required = method.required_tags(params, mesh)
-    parts = {"start_s": start, "imports_s": imports, "modules": list(modules)}
+    parts = {"start_s": start, "modules": list(modules), "vtk_modules": list(VTK_IMPORTS)}
     volume = check_elements(mesh)[2]
     with tempfile.TemporaryDirectory() as tmp:
         for enc, src in inputs.items():
-            parts[enc] = {"read_s": _median_call(partial(read_mesh, src), repeats),
+            parts[enc] = {"imports_s": imports[enc], "read_s": _median_call(partial(read_mesh, src), repeats),
                           "check_s": _median_call(partial(check_elements, mesh), repeats),
                           "check_beside_s": _median_call(partial(check_rest, mesh, required, volume), repeats),
                           "write_s": _median_call(partial(write_mesh, out, Path(tmp) / "out.vtu", compression=enc),
@@ -245,13 +250,16 @@ def _parts_row(c: dict) -> str:
     def per_encoding(value) -> str:
         return " / ".join(f"{value(e):.2f}" for e in enc)
 
-    fixed = c["total_s"] + p["start_s"] + p["imports_s"]
-    read, check, write = (per_encoding(lambda e, k=k: p[e][k]) for k in ("read_s", "check_s", "write_s"))
-    rest = per_encoding(lambda e: enc[e]["median_s"] - fixed - p[e]["read_s"] - p[e]["check_s"] - p[e]["write_s"])
+    def fixed(e: str) -> float:
+        return c["total_s"] + p["start_s"] + p[e]["imports_s"]
+
+    imports, read, check, write = (per_encoding(lambda e, k=k: p[e][k])
+                                   for k in ("imports_s", "read_s", "check_s", "write_s"))
+    rest = per_encoding(lambda e: enc[e]["median_s"] - fixed(e) - p[e]["read_s"] - p[e]["check_s"] - p[e]["write_s"])
     beside = f"{p[next(iter(enc))].get('check_beside_s', float('nan')):.2f}"
     return (f"| {c['case']} | {per_encoding(lambda e: enc[e]['median_s'])} | {c['total_s']:.2f} | "
-            f"{p['start_s']:.2f} | {p['imports_s']:.2f} | {read} | {check} | {beside} | {write} | {rest} | "
-            f"{fixed / c['total_s']:.2f} |")
+            f"{p['start_s']:.2f} | {imports} | {read} | {check} | {beside} | {write} | {rest} | "
+            f"{per_encoding(lambda e: fixed(e) / c['total_s'])} |")
 
 
 def markdown(report: dict) -> str:
@@ -274,9 +282,10 @@ def markdown(report: dict) -> str:
     parted = [c for c in report["cases"] if "parts" in c.get("cli", {})]
     if parted:
         rows += ["", "Where the command's time goes (s; start and imports in fresh interpreters, read / check / write "
-                 "warm in the benchmark's process, per encoding none / lz4; `check`: the element checks, before the "
-                 "method; `beside`: the other checks, run on a second thread while the method runs, so not in `rest`; "
-                 "`import bound`: the CLI ratio if reading, checking and writing were free):", "",
+                 "warm in the benchmark's process, per encoding none / lz4 (imports: with lz4 also VTK); `check`: the "
+                 "element checks, before the method; `beside`: the other checks, run on a second thread while the "
+                 "method runs, so not in `rest`; `import bound`: the CLI ratio if reading, checking and writing were "
+                 "free):", "",
                  "| case | CLI s | OT-RBM s | start | imports | read | check | beside | write | rest | import bound |",
                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     rows += [_parts_row(c) for c in parted]

@@ -41,10 +41,10 @@ def vtk_read(data: bytes, path):
 
 def vtk_arrays(data: bytes, path) -> dict:
     """Every array of a ``.vtu`` read by VTK: points, cells, and the named arrays of each section."""
-    return grid_arrays(vtk_read(data, path))
+    return arrays_by_name(vtk_read(data, path))
 
 
-def grid_arrays(g) -> dict:
+def arrays_by_name(g) -> dict:
     """Every array of a grid: points, cells, and the named arrays of each section, and the active scalars."""
     out = {"points": vtk_to_numpy(g.GetPoints().GetData()),
            "connectivity": vtk_to_numpy(g.GetCells().GetConnectivityArray()),
@@ -108,7 +108,7 @@ def test_decoded_as_vtk_reads_it(grid, tmp_path):
         assert b"L2_NORM_RANGE" in data or b"RangeMin" not in data
         decoded = decode_unstructured(data)
         assert decoded is not None
-        assert_same_arrays(grid_arrays(decoded), vtk_arrays(data, tmp_path / "d.vtu"))
+        assert_same_arrays(arrays_by_name(decoded.to_vtk()), vtk_arrays(data, tmp_path / "d.vtu"))
 
 
 def test_meshios_uncompressed_file_is_decoded(tmp_path):
@@ -120,9 +120,9 @@ def test_meshios_uncompressed_file_is_decoded(tmp_path):
     data = (tmp_path / "m.vtu").read_bytes()
     assert b"UInt64" not in data[:300]
     decoded = decode_unstructured(data)
-    assert decoded is not None and decoded.GetNumberOfCells() == m.n_tets
-    assert_same_arrays(grid_arrays(decoded), grid_arrays(vtk_read(data, tmp_path / "v.vtu")))
-    assert np.array_equal(grid_arrays(decoded)["point:fiber"], fiber)
+    assert decoded is not None and decoded.n_cells == m.n_tets
+    assert_same_arrays(arrays_by_name(decoded.to_vtk()), arrays_by_name(vtk_read(data, tmp_path / "v.vtu")))
+    assert np.array_equal(decoded.point_data["fiber"], fiber)
 
 
 def test_other_layouts_are_left_to_vtk(tmp_path):
@@ -175,3 +175,18 @@ def test_vtk_encodes_what_numpy_does_not(grid, tmp_path):
     data = encode_vtk(grid, ".vtu", compression="none")
     assert b'Name="names"' in data and b"RangeMin" in data  # VTK's writer
     assert vtk_arrays(data, tmp_path / "s.vtu")["points"].shape == (grid.GetNumberOfPoints(), 3)
+
+
+def test_the_default_layout_is_read_and_written_without_vtk(tmp_path):
+    import subprocess
+    import sys
+
+    m = box(2, 1.0)
+    m.point_data["fiber"] = np.ones((m.n_points, 3))
+    write_mesh(m, tmp_path / "m.vtu")
+    code = ("import sys; from otrbm.io import read_mesh, write_mesh; "
+            f"m = read_mesh({str(tmp_path / 'm.vtu')!r}); write_mesh(m, {str(tmp_path / 'n.vtu')!r}); "
+            "print(sorted(k for k in sys.modules if k.startswith(('vtkmodules', 'pyvista'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    assert (tmp_path / "n.vtu").read_bytes() == (tmp_path / "m.vtu").read_bytes()

@@ -29,7 +29,7 @@ from pathlib import Path
 from ..errors import MeshFormatError
 from ..mesh.assemble import LabelSpec, apply_labels
 from ..mesh.core import Mesh, from_pyvista
-from ..mesh.interop import check_reserved, to_vtk
+from ..mesh.interop import check_reserved, grid_arrays
 from .atomic import atomic_path, check_space, incomplete_write, write_data
 from .legacy_vtk import (  # noqa: F401 - re-exported
     LEGACY_TYPE_SIZES,
@@ -50,10 +50,11 @@ from .units import scale_points
 from .vtk_read import (  # noqa: F401 - re-exported
     captured_vtk_messages,
     check_complete,
+    decoded_arrays,
     first_error,
     read_dataset,
 )
-from .vtu_binary import encode_unstructured
+from .vtu_binary import encode_arrays, encode_unstructured
 
 PathLike = str | os.PathLike
 
@@ -92,7 +93,10 @@ def read_vtk(
     ``surface``: one or more surface files whose tagged triangles are added to the
     boundary faces (:mod:`otrbm.io.surface_tags`). ``labels`` is applied last.
     """
-    mesh = from_pyvista(read_dataset(path, wrap=False), source=str(path))
+    grid = decoded_arrays(path)  # the default layout, without VTK
+    if grid is None:
+        grid = read_dataset(path, wrap=False, decode=False)
+    mesh = from_pyvista(grid, source=str(path))
     mesh.points = scale_points(mesh.points, units)
     add_surfaces(mesh, surface, units)
     return apply_labels(mesh, labels)
@@ -106,12 +110,16 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
         raise MeshFormatError(f"{path}: write_vtk writes .vtu or .vtk, not {path.suffix!r}")
     suffix = path.suffix.lower()
     check_reserved(mesh, str(path))
-    grid = to_vtk(mesh)
-    data = encode_pieces(grid, suffix, binary=binary, source=str(path), compression=compression)
+    arrays = grid_arrays(mesh)
+    data = None
+    if suffix == ".vtu" and binary and vtu_compression(compression, str(path)) == "none":
+        data = encode_arrays(arrays)  # the default layout, without VTK
+    if data is None:
+        data = encode_pieces(arrays.to_vtk(), suffix, binary=binary, source=str(path), compression=compression)
     size = sum(map(len, data))
     check_space(path, size)
-    n_points, n_cells = grid.GetNumberOfPoints(), grid.GetNumberOfCells()
-    del grid
+    n_points, n_cells = arrays.n_points, arrays.n_cells
+    del arrays
 
     def verify(tmp: Path) -> None:
         verify_vtk(tmp, path, n_points, n_cells, expected_size=size)

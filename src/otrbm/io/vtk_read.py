@@ -76,9 +76,10 @@ def first_error(text: str) -> str | None:
     return "VTK reported an error"
 
 
-def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True):
+def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True, decode: bool = True):
     """Read a VTK file (``.vtu .vtp .vtk .stl``) as a pyvista object (``wrap=False``: the plain VTK data set,
-    no pyvista import); a parse error is a :class:`MeshFormatError`."""
+    no pyvista import); a parse error is a :class:`MeshFormatError`. ``decode=False``: VTK's reader even for
+    the layout :func:`decoded_arrays` decodes."""
     import importlib
 
     path = Path(path)
@@ -93,7 +94,7 @@ def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True):
     }
     if suffix not in readers:
         raise MeshFormatError(f"{path}: unsupported VTK extension {suffix!r}; expected one of {sorted(readers)}")
-    if suffix == ".vtu":
+    if suffix == ".vtu" and decode:
         out = _decoded(path)
         if out is not None:
             check_complete(out, path)
@@ -127,17 +128,28 @@ def _wrap(out):
 
 
 def _decoded(path: Path):
-    """The grid of a ``.vtu`` file in the uncompressed inline binary layout, decoded with numpy
-    (:func:`~otrbm.io.vtu_binary.decode_unstructured`), or ``None`` (VTK reads it)."""
+    """The grid of a ``.vtu`` file in the uncompressed inline binary layout as a VTK grid (:func:`decoded_arrays`),
+    or ``None`` (VTK reads it)."""
+    arrays = decoded_arrays(path)
+    return None if arrays is None else arrays.to_vtk()
+
+
+def decoded_arrays(path: PathLike):
+    """The arrays (:class:`~otrbm.mesh.vtk_grid.GridArrays`) of a ``.vtu`` file in the uncompressed inline
+    binary layout, decoded with numpy (:func:`~otrbm.io.vtu_binary.decode_unstructured`; no VTK import), or
+    ``None``: another layout, no points, or not a readable file (VTK's reader then reads it, or says why not)."""
     from .vtu_binary import decode_unstructured, maybe_inline_binary
 
+    path = Path(path)
+    if path.suffix.lower() != ".vtu" or not path.is_file():
+        return None
     with path.open("rb") as fh:
         if not maybe_inline_binary(fh.read(4096)):
             return None
         fh.seek(0)
         data = fh.read()
-    grid = decode_unstructured(data)
-    return grid if grid is not None and grid.GetNumberOfPoints() > 0 else None
+    arrays = decode_unstructured(data)
+    return arrays if arrays is not None and arrays.n_points > 0 else None
 
 
 def check_complete(out, path: PathLike, info: LegacyInfo | None = None) -> None:
@@ -159,4 +171,4 @@ def check_complete(out, path: PathLike, info: LegacyInfo | None = None) -> None:
                 )
 
 
-__all__ = ["captured_vtk_messages", "check_complete", "first_error", "read_dataset"]
+__all__ = ["captured_vtk_messages", "check_complete", "decoded_arrays", "first_error", "read_dataset"]

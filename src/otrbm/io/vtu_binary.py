@@ -13,9 +13,10 @@ of the 81 k / 248 k-node hearts (55.6 / 174.6 MB; ``benchmarks/results/vtu.md``)
 0.76 / 2.54 s through VTK and 0.20 / 0.72 s here (``binascii`` on views of the arrays, no copy of the data
 before the final join); reading 0.89 / 3.34 s through VTK and 0.47 / 1.66 s here.
 
-:func:`encode_unstructured` returns ``None`` for a grid it does not take (polyhedra, string or other
-non-numeric arrays, unnamed arrays), :func:`decode_unstructured` for a file in any other layout: the caller
-then lets VTK encode or read it.
+Both work on :class:`~otrbm.mesh.vtk_grid.GridArrays` (plain arrays) and import no VTK: a command that reads
+and writes this layout does not load VTK at all. :func:`encode_arrays` returns ``None`` for arrays it does not
+write (polyhedra, string or other non-numeric arrays), :func:`decode_unstructured` for a file in any other
+layout: the caller then lets VTK encode or read it. :func:`encode_unstructured` encodes a VTK grid.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import sys
 from xml.sax.saxutils import quoteattr, unescape
 
 import numpy as np
+
+from ..mesh.vtk_grid import GridArrays
 
 #: numpy dtype -> VTK XML type name
 VTU_TYPES = {np.dtype(t): n for t, n in [
@@ -54,76 +57,82 @@ def _array(name: str, values: np.ndarray, indent: str, tuples: bool = False) -> 
             f"\n{indent}</DataArray>\n".encode()]
 
 
-def _arrays(data) -> list[tuple[str, np.ndarray]] | None:
-    """``(name, values)`` of the arrays of a ``vtkFieldData``; ``None`` if one is not a named numeric array."""
+def _arrays(data) -> dict[str, np.ndarray] | None:
+    """The arrays of a ``vtkFieldData`` by name; ``None`` if one is not a named numeric array."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
     from vtkmodules.vtkCommonCore import vtkDataArray
 
-    out = []
+    out = {}
     for i in range(data.GetNumberOfArrays()):
         a = data.GetAbstractArray(i)
         name = a.GetName() if a is not None else None
-        if not isinstance(a, vtkDataArray) or not name or a.GetNumberOfComponents() < 1:
+        if not isinstance(a, vtkDataArray) or not name or a.GetNumberOfComponents() < 1 or a.HasAComponentName():
             return None
-        values = vtk_to_numpy(a)  # (n,) for one component, else (n, k)
-        if values.dtype not in VTU_TYPES or a.HasAComponentName():
-            return None
-        out.append((name, values))
+        out[name] = vtk_to_numpy(a)  # (n,) for one component, else (n, k)
     return out
 
 
-def _active(data) -> str:
-    """The ``Scalars="…"``-style attributes of a point or cell data section."""
-    out = ""
-    for kind in _ATTRIBUTES:
-        a = getattr(data, f"Get{kind}")()
-        if a is not None and a.GetName():
-            out += f" {kind}={quoteattr(a.GetName())}"
-    return out
-
-
-def encode_unstructured(grid) -> list[bytes] | None:  # long: the file's sections in order
-    """The ``.vtu`` file of a ``vtkUnstructuredGrid`` (see the module docstring) as pieces to write one after the
-    other (joining them would copy the file once more), or ``None`` where VTK must encode it."""
+def arrays_of(grid) -> GridArrays | None:
+    """The arrays of a ``vtkUnstructuredGrid`` (views of VTK's memory), or ``None`` where one is of a kind
+    :func:`encode_arrays` does not write (string arrays, unnamed arrays, polyhedra)."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     cells = grid.GetCells()
     types_array = grid.GetCellTypes() if hasattr(grid, "GetCellTypes") else grid.GetCellTypesArray()
     if cells is None or types_array is None or grid.GetPoints() is None:
         return None
-    types = vtk_to_numpy(types_array)
-    if (types == _POLYHEDRON).any():
-        return None
-    sections = [_arrays(grid.GetFieldData()), _arrays(grid.GetPointData()), _arrays(grid.GetCellData())]
+    sections = [_arrays(grid.GetPointData()), _arrays(grid.GetCellData()), _arrays(grid.GetFieldData())]
     if any(s is None for s in sections):
         return None
-    field, point, cell = sections
-    points = vtk_to_numpy(grid.GetPoints().GetData())
-    connectivity = vtk_to_numpy(cells.GetConnectivityArray())
-    offsets = vtk_to_numpy(cells.GetOffsetsArray())[1:]  # VTK's leading 0 is not in the file
-    if points.dtype not in VTU_TYPES or connectivity.dtype not in VTU_TYPES:
+    active = {}
+    for kind, data in (("point", grid.GetPointData()), ("cell", grid.GetCellData())):
+        chosen = {a: getattr(data, f"Get{a}")() for a in _ATTRIBUTES}
+        active[kind] = {a: arr.GetName() for a, arr in chosen.items() if arr is not None and arr.GetName()}
+    return GridArrays(vtk_to_numpy(grid.GetPoints().GetData()), vtk_to_numpy(cells.GetConnectivityArray()),
+                      vtk_to_numpy(cells.GetOffsetsArray()), vtk_to_numpy(types_array), *sections, active)
+
+
+def encode_unstructured(grid) -> list[bytes] | None:
+    """:func:`encode_arrays` of a ``vtkUnstructuredGrid``, or ``None`` where VTK must encode it."""
+    arrays = arrays_of(grid)
+    return None if arrays is None else encode_arrays(arrays)
+
+
+def _encodable(g: GridArrays) -> bool:
+    named = [*g.point_data.values(), *g.cell_data.values(), *g.field_data.values(), g.points, g.cell_connectivity]
+    return (all(np.asarray(a).dtype in VTU_TYPES and 1 <= np.ndim(a) <= 2 for a in named)
+            and not (np.asarray(g.celltypes) == _POLYHEDRON).any())
+
+
+def encode_arrays(g: GridArrays) -> list[bytes] | None:  # long: the file's sections in order
+    """The ``.vtu`` file of a grid (see the module docstring) as pieces to write one after the other (joining
+    them would copy the file once more), or ``None`` for arrays it does not write (then VTK encodes the grid)."""
+    if not _encodable(g):
         return None
+    points, connectivity, types = np.asarray(g.points), np.asarray(g.cell_connectivity), np.asarray(g.celltypes)
     order = "LittleEndian" if sys.byteorder == "little" else "BigEndian"
     parts = [b'<?xml version="1.0"?>\n',
              f'<VTKFile type="UnstructuredGrid" version="1.0" byte_order="{order}" header_type="UInt64">\n'
              .encode(), b"  <UnstructuredGrid>\n"]
-    if field:
+    if g.field_data:
         parts.append(b"    <FieldData>\n")
-        for name, values in field:
-            parts += _array(name, values, " " * 6, tuples=True)
+        for name, values in g.field_data.items():
+            parts += _array(name, np.asarray(values), " " * 6, tuples=True)
         parts.append(b"    </FieldData>\n")
     parts.append(f'    <Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(types)}">\n'.encode())
-    for tag, data, arrays in (("PointData", grid.GetPointData(), point), ("CellData", grid.GetCellData(), cell)):
-        parts.append(f"      <{tag}{_active(data)}>\n".encode())
-        for name, values in arrays:
-            parts += _array(name, values, " " * 8)
+    for tag, kind, arrays in (("PointData", "point", g.point_data), ("CellData", "cell", g.cell_data)):
+        active = "".join(f" {a}={quoteattr(name)}" for a, name in g.active.get(kind, {}).items())
+        parts.append(f"      <{tag}{active}>\n".encode())
+        for name, values in arrays.items():
+            parts += _array(name, np.asarray(values), " " * 8)
         parts.append(f"      </{tag}>\n".encode())
     parts.append(b"      <Points>\n")
-    parts += _array("Points", points, " " * 8)
+    parts += _array("Points", points.reshape(len(points), -1), " " * 8)
     parts.append(b"      </Points>\n      <Cells>\n")
-    index = np.int32 if len(connectivity) < 2**31 and len(points) < 2**31 else connectivity.dtype
+    index = np.int32 if len(connectivity) < 2**31 and len(points) < 2**31 else np.int64
+    ends = np.asarray(g.offset)[1:]  # the leading 0 is not in the file
     for name, values in (("connectivity", connectivity.astype(index, copy=False)),
-                         ("offsets", offsets.astype(index, copy=False)), ("types", types)):
+                         ("offsets", ends.astype(index, copy=False)), ("types", types.astype(np.uint8, copy=False))):
         parts += _array(name, values, " " * 8)
     parts.append(b"      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n")
     return parts
@@ -179,12 +188,13 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     return (values.reshape(-1, k) if k > 1 else values), end + len(b"</DataArray>")
 
 
-def decode_unstructured(data: bytes):  # long: one pass over the file's elements
-    """A ``vtkUnstructuredGrid`` from the bytes of a ``.vtu`` file in the layout :func:`encode_unstructured`
-    writes (any writer's: uncompressed, inline binary, one piece, native byte order), or ``None`` for any
-    other file (compressed, appended, ASCII, polyhedra, truncated...), which VTK's reader then reads.
+def decode_unstructured(data: bytes) -> GridArrays | None:  # long: one pass over the file's elements
+    """The grid's arrays from the bytes of a ``.vtu`` file in the layout :func:`encode_arrays` writes (any
+    writer's: uncompressed, inline binary, one piece, native byte order), or ``None`` for any other file
+    (compressed, appended, ASCII, polyhedra, truncated...), which VTK's reader then reads. No VTK import.
 
-    Every array's byte count is checked against its data, and the point and cell counts against the piece's.
+    Every array's byte count is checked against its data, and the point and cell counts and every point and cell
+    array's length against the piece's.
     ``read_mesh`` is 2x faster this way than through VTK's reader (see the module docstring)."""
     head = re.search(rb"<VTKFile\b([^>]*)>", data[:4096])
     tail = data[-256:].rstrip()
@@ -227,21 +237,9 @@ def decode_unstructured(data: bytes):  # long: one pass over the file's elements
     if (xyz.ndim != 2 or xyz.shape[1] != 3 or counts != (len(xyz), len(types)) or len(ends) != len(types)
             or (len(ends) and ends[-1] != len(conn)) or (types == _POLYHEDRON).any()):
         return None
-    return _grid(xyz, conn, np.concatenate([[0], ends]), types, sections, active)
-
-
-def _grid(points, connectivity, offsets, types, sections: dict, active: dict):
-    """The grid of the decoded arrays (:func:`~otrbm.mesh.vtk_grid.vtk_grid`) with the file's active attributes."""
-    from ..mesh.vtk_grid import vtk_grid
-
-    grid = vtk_grid(points, connectivity, offsets, types, {}, {}, sections["FieldData"])
-    from vtkmodules.util.numpy_support import numpy_to_vtk
-
-    for name, data in (("PointData", grid.GetPointData()), ("CellData", grid.GetCellData())):
-        for key, values in sections[name].items():
-            arr = numpy_to_vtk(values)
-            arr.SetName(key)
-            data.AddArray(arr)
-        for kind, key in active[name].items():
-            getattr(data, f"SetActive{kind}")(key)
-    return grid
+    if any(len(a) != n for key, n in (("PointData", len(xyz)), ("CellData", len(types)))
+           for a in sections[key].values()):
+        return None  # an array short of its points or cells: VTK's reader reports it
+    return GridArrays(xyz, conn.astype(np.int64, copy=False), np.concatenate([[0], ends]),
+                      types.astype(np.uint8, copy=False), sections["PointData"], sections["CellData"],
+                      sections["FieldData"], {"point": active["PointData"], "cell": active["CellData"]})

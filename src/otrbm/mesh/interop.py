@@ -36,7 +36,7 @@ from .metadata import (
     restore_array,
 )
 from .tags import CANONICAL_TAGS
-from .vtk_grid import VTK_TETRA, VTK_TRIANGLE, VTK_VERTEX, GridView, is_plain_grid, vtk_grid
+from .vtk_grid import VTK_TETRA, VTK_TRIANGLE, VTK_VERTEX, GridArrays, GridView, is_plain_grid
 
 if TYPE_CHECKING:
     from .core import Mesh
@@ -273,8 +273,14 @@ def to_pyvista(mesh: Mesh, boundary: bool = True):
 
 
 def to_vtk(mesh: Mesh, boundary: bool = True):
-    """The grid of :func:`to_pyvista` as a plain ``vtkUnstructuredGrid`` (what the file writers take;
+    """The grid of :func:`to_pyvista` as a plain ``vtkUnstructuredGrid`` (what VTK's file writers take;
     no pyvista import)."""
+    return grid_arrays(mesh, boundary).to_vtk()
+
+
+def grid_arrays(mesh: Mesh, boundary: bool = True) -> GridArrays:
+    """The grid of :func:`to_vtk` as plain arrays (:class:`~otrbm.mesh.vtk_grid.GridArrays`; no VTK import).
+    The first point and cell arrays are the active scalars, as pyvista sets them."""
     if boundary:
         check_reserved(mesh, "pyvista grid")
     numbers = point_set_numbers(mesh) if boundary else {}
@@ -297,7 +303,10 @@ def to_vtk(mesh: Mesh, boundary: bool = True):
             cell_data[FACE_PREFIX + key] = _stored(pad_missing(a, m, v))
         arrays["face"] = mesh.face_data
     meta = encode_metadata(mesh.tags if boundary else None, numbers, arrays)
-    return vtk_grid(mesh.points, connectivity, offsets, types, point_data, cell_data, meta)
+    active = {kind: {"Scalars": next(iter(data))} if data else {} for kind, data in (("point", point_data),
+                                                                                     ("cell", cell_data))}
+    return GridArrays(np.asarray(mesh.points, dtype=np.float64), connectivity, offsets, types, point_data, cell_data,
+                      meta, active)
 
 
 def cells_of_type(grid, cell_type: int, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -312,6 +321,8 @@ def cells_of_type(grid, cell_type: int, n_nodes: int) -> tuple[np.ndarray, np.nd
 def unstructured(obj, source: str):
     """Wrap a VTK/pyvista data set as a :class:`pyvista.UnstructuredGrid` (a plain VTK unstructured grid, as
     the file readers give, as a :class:`~otrbm.mesh.vtk_grid.GridView`: no pyvista import)."""
+    if isinstance(obj, GridArrays):
+        return obj
     if is_plain_grid(obj):
         view = GridView.of(obj)
         if view is not None:

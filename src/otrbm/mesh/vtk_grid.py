@@ -1,13 +1,16 @@
 """VTK unstructured grids to and from numpy, without pyvista (whose import costs 0.12–0.19 s per command).
 
 :class:`GridView` exposes a plain ``vtkUnstructuredGrid`` (as VTK's readers return it) with the pyvista
-attributes :func:`otrbm.mesh.interop.pyvista_parts` reads; :func:`vtk_grid` builds one from arrays for
-VTK's writers. Both share memory with VTK (``vtkmodules.util.numpy_support``), as pyvista does.
+attributes :func:`otrbm.mesh.interop.pyvista_parts` reads; :class:`GridArrays` holds the same attributes as
+plain arrays (what otrbm's own ``.vtu`` coding reads and writes, without importing VTK); :func:`vtk_grid`
+builds a grid from arrays for VTK's writers. The view and the built grid share memory with VTK
+(``vtkmodules.util.numpy_support``), as pyvista does.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -74,11 +77,44 @@ class GridView:
         return None if any(p is None for p in parts) else cls(grid, *parts)
 
 
+@dataclass
+class GridArrays:
+    """An unstructured grid as plain numpy arrays under pyvista's names (what
+    :func:`otrbm.mesh.interop.pyvista_parts` reads and the ``.vtu`` encoder writes; no VTK object).
+
+    ``offset`` (n_cells + 1) starts at 0; arrays are numeric, at most two-dimensional; ``active``: the
+    active attributes of the point and cell data, e.g. ``{"point": {"Scalars": "fiber"}, "cell": {}}``.
+    """
+
+    points: np.ndarray
+    cell_connectivity: np.ndarray
+    offset: np.ndarray
+    celltypes: np.ndarray
+    point_data: dict[str, np.ndarray]
+    cell_data: dict[str, np.ndarray]
+    field_data: dict[str, np.ndarray]
+    active: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.celltypes)
+
+    def to_vtk(self):
+        """The ``vtkUnstructuredGrid`` of these arrays (:func:`vtk_grid`)."""
+        return vtk_grid(self.points, self.cell_connectivity, self.offset, self.celltypes, self.point_data,
+                        self.cell_data, self.field_data, self.active)
+
+
 def vtk_grid(points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray, types: np.ndarray,
              point_data: Mapping[str, np.ndarray], cell_data: Mapping[str, np.ndarray],
-             field_data: Mapping[str, np.ndarray]):
+             field_data: Mapping[str, np.ndarray], active: Mapping[str, Mapping[str, str]] | None = None):
     """A ``vtkUnstructuredGrid`` of ``points`` (N, 3) and the cells ``connectivity[offsets[i]:offsets[i+1]]``
-    of VTK types ``types``, with the given arrays (numeric, at most two dimensions)."""
+    of VTK types ``types``, with the given arrays (numeric, at most two dimensions). ``active`` as in
+    :class:`GridArrays`; ``None``: the first point and cell arrays are the active scalars, as pyvista sets it."""
     from vtkmodules.util.numpy_support import numpy_to_vtk
     from vtkmodules.vtkCommonCore import vtkPoints
     from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
@@ -91,15 +127,18 @@ def vtk_grid(points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray, 
     cells.SetData(numpy_to_vtk(np.ascontiguousarray(offsets, dtype=np.int64)),
                   numpy_to_vtk(np.ascontiguousarray(connectivity, dtype=np.int64)))
     grid.SetCells(numpy_to_vtk(np.ascontiguousarray(types, dtype=np.uint8)), cells)
-    for data, arrays in ((grid.GetPointData(), point_data), (grid.GetCellData(), cell_data),
-                         (grid.GetFieldData(), field_data)):
+    for kind, data, arrays in (("point", grid.GetPointData(), point_data), ("cell", grid.GetCellData(), cell_data),
+                               ("field", grid.GetFieldData(), field_data)):
         for name, a in arrays.items():
             arr = numpy_to_vtk(np.ascontiguousarray(a))
             arr.SetName(name)
             data.AddArray(arr)
-        if arrays and data is not grid.GetFieldData():  # the first array is the active one, as pyvista sets it
-            data.SetActiveScalars(next(iter(arrays)))
+        if kind == "field":
+            continue
+        chosen = active.get(kind, {}) if active is not None else {"Scalars": next(iter(arrays))} if arrays else {}
+        for attribute, name in chosen.items():
+            getattr(data, f"SetActive{attribute}")(name)
     return grid
 
 
-__all__ = ["VTK_TETRA", "VTK_TRIANGLE", "VTK_VERTEX", "GridView", "is_plain_grid", "vtk_grid"]
+__all__ = ["VTK_TETRA", "VTK_TRIANGLE", "VTK_VERTEX", "GridArrays", "GridView", "is_plain_grid", "vtk_grid"]
