@@ -44,7 +44,7 @@ def _vtk_encoded(grid) -> bytes:
 
 
 def run_case(case: str, repeats: int = 5) -> dict:
-    import otrbm.io.vtk_read as vtk_read
+    import otrbm.io.vtk as vtk_io
     from fibers import mesh_for
     from otrbm.io import read_mesh, write_mesh
     from otrbm.io.vtk import encode_vtk
@@ -54,7 +54,7 @@ def run_case(case: str, repeats: int = 5) -> dict:
     mesh = mesh_for(case)
     out = compute_fibers(mesh).to_mesh(mesh)
     grid = to_vtk(out)
-    decoded = vtk_read._decoded
+    decoded = vtk_io.decoded_arrays
     runs = {e: {"encode_s": [], "write_s": [], "read_s": []} for e in ENCODINGS}
     sizes = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -71,13 +71,13 @@ def run_case(case: str, repeats: int = 5) -> dict:
                 runs[enc]["write_s"].append(time.perf_counter() - t)
                 if vtk_path:  # VTK's writer's time in place of the numpy encoding
                     runs[enc]["write_s"][-1] += runs[enc]["encode_s"][-1] - runs["none"]["encode_s"][-1]
-                vtk_read._decoded = (lambda p: None) if vtk_path else decoded
+                vtk_io.decoded_arrays = (lambda p: None) if vtk_path else decoded  # None: VTK's reader
                 try:
                     t = time.perf_counter()
                     read_mesh(path)
                     runs[enc]["read_s"].append(time.perf_counter() - t)
                 finally:
-                    vtk_read._decoded = decoded
+                    vtk_io.decoded_arrays = decoded
                 sizes[enc] = path.stat().st_size / 1e6
     return {"case": case, "nodes": out.n_points, "tets": out.n_tets, "point_arrays": len(out.point_data),
             "encodings": {e: {**{k: statistics.median(v) for k, v in r.items()}, "runs": r, "size_mb": sizes[e]}

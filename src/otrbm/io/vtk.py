@@ -30,6 +30,7 @@ from ..errors import MeshFormatError
 from ..mesh.assemble import LabelSpec, apply_labels
 from ..mesh.core import Mesh, from_pyvista
 from ..mesh.interop import check_reserved, grid_arrays
+from ..mesh.vtk_grid import GridArrays
 from .atomic import atomic_path, check_space, incomplete_write, write_data
 from .legacy_vtk import (  # noqa: F401 - re-exported
     LEGACY_TYPE_SIZES,
@@ -54,7 +55,7 @@ from .vtk_read import (  # noqa: F401 - re-exported
     first_error,
     read_dataset,
 )
-from .vtu_binary import encode_arrays, encode_unstructured
+from .vtu_binary import arrays_of, encode_arrays
 
 PathLike = str | os.PathLike
 
@@ -64,9 +65,9 @@ PathLike = str | os.PathLike
 #: ``"zlib"`` but not LZ4 (and it misreads the field data, where the tag names live, of raw appended files
 #: without compression: offsets collide in its appended-data rewrite, so that layout is not offered).
 #: Measured on the 81 k-node heart with its fibres (``benchmarks/results/vtu.md``, 2 cores), write / read /
-#: size: none 0.34 s / 0.47 s / 55.6 MB (through VTK: 0.90 s / 0.89 s); zlib 1.23 s / 0.80 s / 27.6 MB;
-#: lz4 0.28 s / 0.13 s / 25.8 MB. The default is the fastest layout every tool reads;
-#: ``OTRBM_VTU_COMPRESSION=lz4`` reads 3.6x faster where meshio is not needed, ``zlib`` halves the files.
+#: size: none 0.15 s / 0.23 s / 43.7 MB (the same file through VTK: 0.45 s / 0.66 s); zlib 0.81 s / 0.52 s /
+#: 27.6 MB; lz4 0.17 s / 0.08 s / 25.8 MB. The default is the fastest layout every tool reads;
+#: ``OTRBM_VTU_COMPRESSION=lz4`` reads 2.9x faster where meshio is not needed, ``zlib`` makes smaller files.
 COMPRESSIONS = ("none", "zlib", "lz4")
 #: environment variable that sets the default of every ``.vtu`` write (e.g. ``zlib`` where meshio reads the files)
 ENV_COMPRESSION = "OTRBM_VTU_COMPRESSION"
@@ -111,11 +112,7 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
     suffix = path.suffix.lower()
     check_reserved(mesh, str(path))
     arrays = grid_arrays(mesh)
-    data = None
-    if suffix == ".vtu" and binary and vtu_compression(compression, str(path)) == "none":
-        data = encode_arrays(arrays)  # the default layout, without VTK
-    if data is None:
-        data = encode_pieces(arrays.to_vtk(), suffix, binary=binary, source=str(path), compression=compression)
+    data = encode_pieces(arrays, suffix, binary=binary, source=str(path), compression=compression)
     size = sum(map(len, data))
     check_space(path, size)
     n_points, n_cells = arrays.n_points, arrays.n_cells
@@ -137,18 +134,22 @@ def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output"
 
 def encode_pieces(dataset, suffix: str, binary: bool = True, source: str = "output",
                   compression: str | None = None) -> list[bytes]:  # long: VTK's writer set up per format
-    """The file contents of a VTK data set as pieces to write one after the other: by numpy for an unstructured
-    grid in the default ``.vtu`` layout (:func:`~otrbm.io.vtu_binary.encode_unstructured`), else one piece
-    encoded by VTK.
+    """The file contents of a VTK data set (or of :class:`~otrbm.mesh.vtk_grid.GridArrays`) as pieces to write
+    one after the other: by numpy for an unstructured grid in the default ``.vtu`` layout
+    (:func:`~otrbm.io.vtu_binary.encode_arrays`; VTK's layout, 3x faster, and no VTK import for ``GridArrays``),
+    else one piece encoded by VTK.
 
     ``.vtu`` / ``.vtp``: binary XML (``compression``: one of :data:`COMPRESSIONS`), or ASCII XML;
     ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII.
     """
     suffix = suffix.lower()
     if suffix == ".vtu" and binary and vtu_compression(compression, source) == "none":
-        pieces = encode_unstructured(dataset)  # VTK's layout, encoded with numpy (3x faster)
+        arrays = dataset if isinstance(dataset, GridArrays) else arrays_of(dataset)
+        pieces = encode_arrays(arrays) if arrays is not None else None
         if pieces is not None:
             return pieces
+    if isinstance(dataset, GridArrays):
+        dataset = dataset.to_vtk()
     if suffix in (".vtu", ".vtp"):
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter, vtkXMLUnstructuredGridWriter
 

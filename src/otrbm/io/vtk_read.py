@@ -1,7 +1,8 @@
 """Reading VTK files (``.vtu .vtp .vtk .stl``) as data sets, through VTK.
 
 A ``.vtu`` file in the default layout (uncompressed inline binary) is decoded with numpy instead
-(:func:`otrbm.io.vtu_binary.decode_unstructured`, 2x faster), into the same VTK grid.
+(:func:`decoded_arrays`, 2–3x faster): :func:`read_dataset` gives the same VTK grid, and
+:func:`otrbm.io.read_mesh` takes the arrays without VTK.
 VTK's messages are captured, not printed (:func:`captured_vtk_messages`): an unreadable
 file is a :class:`~otrbm.errors.MeshFormatError` quoting VTK's first error. A legacy
 ``.vtk`` file is first checked against its own header (:mod:`otrbm.io.legacy_vtk`), and

@@ -9,9 +9,9 @@ offsets are written as ``Int32`` below 2³¹ entries (VTK writes its 64-bit ids;
 a quarter less to encode and decode.
 
 Why not VTK's writer and reader: their base64 coding is the slow part of a write and a read. On the fibre files
-of the 81 k / 248 k-node hearts (55.6 / 174.6 MB; ``benchmarks/results/vtu.md``) encoding in memory took
-0.76 / 2.54 s through VTK and 0.20 / 0.72 s here (``binascii`` on views of the arrays, no copy of the data
-before the final join); reading 0.89 / 3.34 s through VTK and 0.47 / 1.66 s here.
+of the 81 k / 248 k-node hearts (43.7 / 139.3 MB; ``benchmarks/results/vtu.md``) encoding in memory took
+0.40 / 1.53 s through VTK and 0.10 / 0.38 s here (``binascii`` on views of the arrays, no copy of the data),
+reading 0.66 / 1.37 s through VTK and 0.23 / 0.67 s here.
 
 Both work on :class:`~otrbm.mesh.vtk_grid.GridArrays` (plain arrays) and import no VTK: a command that reads
 and writes this layout does not load VTK at all. :func:`encode_arrays` returns ``None`` for arrays it does not
@@ -28,7 +28,7 @@ from xml.sax.saxutils import quoteattr, unescape
 
 import numpy as np
 
-from ..mesh.vtk_grid import GridArrays
+from ..mesh.vtk_grid import GridArrays, GridView
 
 #: numpy dtype -> VTK XML type name
 VTU_TYPES = {np.dtype(t): n for t, n in [
@@ -57,39 +57,19 @@ def _array(name: str, values: np.ndarray, indent: str, tuples: bool = False) -> 
             f"\n{indent}</DataArray>\n".encode()]
 
 
-def _arrays(data) -> dict[str, np.ndarray] | None:
-    """The arrays of a ``vtkFieldData`` by name; ``None`` if one is not a named numeric array."""
-    from vtkmodules.util.numpy_support import vtk_to_numpy
-    from vtkmodules.vtkCommonCore import vtkDataArray
-
-    out = {}
-    for i in range(data.GetNumberOfArrays()):
-        a = data.GetAbstractArray(i)
-        name = a.GetName() if a is not None else None
-        if not isinstance(a, vtkDataArray) or not name or a.GetNumberOfComponents() < 1 or a.HasAComponentName():
-            return None
-        out[name] = vtk_to_numpy(a)  # (n,) for one component, else (n, k)
-    return out
-
-
 def arrays_of(grid) -> GridArrays | None:
-    """The arrays of a ``vtkUnstructuredGrid`` (views of VTK's memory), or ``None`` where one is of a kind
-    :func:`encode_arrays` does not write (string arrays, unnamed arrays, polyhedra)."""
-    from vtkmodules.util.numpy_support import vtk_to_numpy
-
-    cells = grid.GetCells()
-    types_array = grid.GetCellTypes() if hasattr(grid, "GetCellTypes") else grid.GetCellTypesArray()
-    if cells is None or types_array is None or grid.GetPoints() is None:
-        return None
-    sections = [_arrays(grid.GetPointData()), _arrays(grid.GetCellData()), _arrays(grid.GetFieldData())]
-    if any(s is None for s in sections):
+    """The arrays of a ``vtkUnstructuredGrid`` (views of VTK's memory, :class:`~otrbm.mesh.vtk_grid.GridView`),
+    with its active attributes; ``None`` for a bit array (string arrays are kept: :func:`encode_arrays` then
+    declines). Component names are not kept."""
+    view = GridView.of(grid)
+    if view is None:
         return None
     active = {}
     for kind, data in (("point", grid.GetPointData()), ("cell", grid.GetCellData())):
         chosen = {a: getattr(data, f"Get{a}")() for a in _ATTRIBUTES}
         active[kind] = {a: arr.GetName() for a, arr in chosen.items() if arr is not None and arr.GetName()}
-    return GridArrays(vtk_to_numpy(grid.GetPoints().GetData()), vtk_to_numpy(cells.GetConnectivityArray()),
-                      vtk_to_numpy(cells.GetOffsetsArray()), vtk_to_numpy(types_array), *sections, active)
+    return GridArrays(view.points, view.cell_connectivity, view.offset, view.celltypes, view.point_data,
+                      view.cell_data, view.field_data, active)
 
 
 def encode_unstructured(grid) -> list[bytes] | None:
@@ -195,7 +175,7 @@ def decode_unstructured(data: bytes) -> GridArrays | None:  # long: one pass ove
 
     Every array's byte count is checked against its data, and the point and cell counts and every point and cell
     array's length against the piece's.
-    ``read_mesh`` is 2x faster this way than through VTK's reader (see the module docstring)."""
+    ``read_mesh`` is 2–3x faster this way than through VTK's reader (see the module docstring)."""
     head = re.search(rb"<VTKFile\b([^>]*)>", data[:4096])
     tail = data[-256:].rstrip()
     if head is None or not tail.endswith(b"</VTKFile>"):
