@@ -28,21 +28,6 @@ sys.path.insert(0, str(HERE))
 ENCODINGS = ("none", "zlib", "lz4", "none (VTK)")
 
 
-def _vtk_encoded(grid) -> bytes:
-    """The uncompressed inline layout as VTK's own writer encodes it."""
-    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter
-
-    w = vtkXMLUnstructuredGridWriter()
-    w.SetHeaderTypeToUInt64()
-    w.SetDataModeToBinary()
-    w.SetCompressorTypeToNone()
-    w.SetInputData(grid)
-    w.SetWriteToOutputString(True)
-    w.Write()
-    data = w.GetOutputString()
-    return data.encode() if isinstance(data, str) else data
-
-
 def run_case(case: str, repeats: int = 5) -> dict:
     import otrbm.io.vtk as vtk_io
     from fibers import mesh_for
@@ -64,7 +49,7 @@ def run_case(case: str, repeats: int = 5) -> dict:
                 comp = "none" if vtk_path else enc
                 path = Path(tmp) / f"{comp}.vtu"
                 t = time.perf_counter()
-                _vtk_encoded(grid) if vtk_path else encode_vtk(grid, ".vtu", compression=comp)
+                encode_vtk(grid, ".vtu", compression=comp, numpy=not vtk_path)
                 runs[enc]["encode_s"].append(time.perf_counter() - t)
                 t = time.perf_counter()
                 write_mesh(out, path, compression=comp)

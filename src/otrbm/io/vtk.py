@@ -126,24 +126,24 @@ def write_vtk(mesh: Mesh, path: PathLike, binary: bool = True, compression: str 
 
 
 def encode_vtk(dataset, suffix: str, binary: bool = True, source: str = "output",
-               compression: str | None = None) -> bytes:
+               compression: str | None = None, numpy: bool = True) -> bytes:
     """The file contents of a VTK data set (``.vtu``, ``.vtp`` or ``.vtk``), encoded in memory: the pieces of
     :func:`encode_pieces` joined."""
-    return b"".join(encode_pieces(dataset, suffix, binary, source, compression))
+    return b"".join(encode_pieces(dataset, suffix, binary, source, compression, numpy))
 
 
 def encode_pieces(dataset, suffix: str, binary: bool = True, source: str = "output",
-                  compression: str | None = None) -> list[bytes]:  # long: VTK's writer set up per format
+                  compression: str | None = None, numpy: bool = True) -> list[bytes]:  # long: VTK's writer per format
     """The file contents of a VTK data set (or of :class:`~otrbm.mesh.vtk_grid.GridArrays`) as pieces to write
     one after the other: by numpy for an unstructured grid in the default ``.vtu`` layout
     (:func:`~otrbm.io.vtu_binary.encode_arrays`; VTK's layout, 3x faster, and no VTK import for ``GridArrays``),
-    else one piece encoded by VTK.
+    else (or with ``numpy=False``: VTK's own writer, the reference) one piece encoded by VTK.
 
     ``.vtu`` / ``.vtp``: binary XML (``compression``: one of :data:`COMPRESSIONS`), or ASCII XML;
     ``.vtk``: legacy (file version 4.2, which every reader reads) binary or ASCII.
     """
     suffix = suffix.lower()
-    if suffix == ".vtu" and binary and vtu_compression(compression, source) == "none":
+    if numpy and suffix == ".vtu" and binary and vtu_compression(compression, source) == "none":
         arrays = dataset if isinstance(dataset, GridArrays) else arrays_of(dataset)
         pieces = encode_arrays(arrays) if arrays is not None else None
         if pieces is not None:
