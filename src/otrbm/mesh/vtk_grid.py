@@ -113,8 +113,8 @@ def vtk_grid(points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray, 
              point_data: Mapping[str, np.ndarray], cell_data: Mapping[str, np.ndarray],
              field_data: Mapping[str, np.ndarray], active: Mapping[str, Mapping[str, str]] | None = None):
     """A ``vtkUnstructuredGrid`` of ``points`` (N, 3) and the cells ``connectivity[offsets[i]:offsets[i+1]]``
-    of VTK types ``types``, with the given arrays (numeric, at most two dimensions). ``active`` as in
-    :class:`GridArrays`; ``None``: the first point and cell arrays are the active scalars, as pyvista sets it."""
+    of VTK types ``types``, with the given arrays (numeric, at most two dimensions) and the active attributes
+    ``active`` (as in :class:`GridArrays`; none by default)."""
     from vtkmodules.util.numpy_support import numpy_to_vtk
     from vtkmodules.vtkCommonCore import vtkPoints
     from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
@@ -133,10 +133,7 @@ def vtk_grid(points: np.ndarray, connectivity: np.ndarray, offsets: np.ndarray, 
             arr = numpy_to_vtk(np.ascontiguousarray(a))
             arr.SetName(name)
             data.AddArray(arr)
-        if kind == "field":
-            continue
-        chosen = active.get(kind, {}) if active is not None else {"Scalars": next(iter(arrays))} if arrays else {}
-        for attribute, name in chosen.items():
+        for attribute, name in (active or {}).get(kind, {}).items():
             getattr(data, f"SetActive{attribute}")(name)
     return grid
 
