@@ -9,6 +9,7 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkCommonCore import vtkStringArray
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
+from otrbm.errors import MeshFormatError
 from otrbm.io import read_mesh, write_mesh
 from otrbm.io.vtk import encode_vtk
 from otrbm.io.vtu_binary import base64_block, decode_unstructured, encode_unstructured
@@ -133,6 +134,11 @@ def test_other_layouts_are_left_to_vtk(tmp_path):
     other = b"B" if good[at:at + 1] == b"A" else b"A"
     assert decode_unstructured(good[:at] + other + good[at + 1:]) is None  # a byte count that does not match
     assert decode_unstructured(good.replace(b'NumberOfPoints="', b'NumberOfPoints="1')) is None
+    damaged = good[:at] + good[at + 1:]  # one base64 character fewer: not a whole stream
+    assert decode_unstructured(damaged) is None
+    (tmp_path / "damaged.vtu").write_bytes(damaged)
+    with pytest.raises(MeshFormatError, match="damaged.vtu"):  # VTK's reader refuses it, with the file named
+        read_mesh(tmp_path / "damaged.vtu")
     assert decode_unstructured(good) is not None
 
 

@@ -155,7 +155,10 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     if end < 0 or dtype is None or attrs.get("format") != "binary" or "offset" in attrs:
         return None
     text_end = data.find(b"<", start, end)  # VTK puts information keys after the data
-    raw = binascii.a2b_base64(memoryview(data)[start : end if text_end < 0 else text_end])
+    try:
+        raw = binascii.a2b_base64(memoryview(data)[start : end if text_end < 0 else text_end])
+    except binascii.Error:  # a damaged stream: VTK's reader says what is wrong
+        return None
     if len(raw) < header.itemsize:
         return None
     count = int(np.frombuffer(raw, header, 1)[0])
