@@ -134,6 +134,10 @@ def test_other_layouts_are_left_to_vtk(tmp_path):
     other = b"B" if good[at:at + 1] == b"A" else b"A"
     assert decode_unstructured(good[:at] + other + good[at + 1:]) is None  # a byte count that does not match
     assert decode_unstructured(good.replace(b'NumberOfPoints="', b'NumberOfPoints="1')) is None
+    g = to_vtk(m)
+    ends = vtk_to_numpy(g.GetCells().GetOffsetsArray())
+    ends[[3, 4]] = ends[[4, 3]]  # offsets that go back
+    assert decode_unstructured(encoded(g)) is None
     damaged = good[:at] + good[at + 1:]  # one base64 character fewer: not a whole stream
     assert decode_unstructured(damaged) is None
     (tmp_path / "damaged.vtu").write_bytes(damaged)

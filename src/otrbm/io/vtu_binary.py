@@ -218,7 +218,8 @@ def decode_unstructured(data: bytes) -> GridArrays | None:  # long: one pass ove
     xyz = next(iter(points.values()))
     conn, ends, types = cells["connectivity"], cells["offsets"].astype(np.int64), cells["types"]
     if (xyz.ndim != 2 or xyz.shape[1] != 3 or counts != (len(xyz), len(types)) or len(ends) != len(types)
-            or (len(ends) and ends[-1] != len(conn)) or (types == _POLYHEDRON).any()):
+            or (len(ends) and (ends[-1] != len(conn) or ends[0] < 0 or (np.diff(ends) < 0).any()))
+            or (types == _POLYHEDRON).any()):
         return None
     if any(len(a) != n for key, n in (("PointData", len(xyz)), ("CellData", len(types)))
            for a in sections[key].values()):
