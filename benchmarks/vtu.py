@@ -26,6 +26,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 ENCODINGS = ("none", "zlib", "lz4", "none (VTK)")
+NOTE = ("seconds are medians of 5 (encodings interleaved per round): encode_s = the file's bytes in memory, "
+        "write_s = write_mesh whole, read_s = read_mesh; 'none (VTK)' is the default layout encoded by VTK's writer "
+        "and read by VTK's reader, its write_s being write_mesh's with VTK's encoding time in place of numpy's")
 
 
 def run_case(case: str, repeats: int = 5) -> dict:
@@ -85,6 +88,7 @@ def markdown(report: dict) -> str:
 def main() -> None:
     cases = sys.argv[1].split(",") if len(sys.argv) > 1 else ["heart-80k", "patient-1.0mm"]
     report = {"benchmark": "vtu", "machine": platform.platform(), "date": datetime.now().isoformat(" ", "seconds"),
+              "note": NOTE,
               "cases": [run_case(c) for c in cases]}
     results = HERE / "results"
     (results / "vtu.json").write_text(json.dumps(report, indent=2))

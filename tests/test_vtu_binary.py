@@ -12,7 +12,7 @@ from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 from otrbm.errors import MeshFormatError
 from otrbm.io import read_mesh, write_mesh
 from otrbm.io.vtk import encode_vtk
-from otrbm.io.vtu_binary import base64_block, decode_unstructured, encode_unstructured
+from otrbm.io.vtu_binary import arrays_of, base64_block, decode_unstructured, encode_arrays
 from otrbm.mesh.interop import to_vtk
 from otrbm.meshing.shapes import box
 
@@ -61,8 +61,8 @@ def arrays_by_name(g) -> dict:
 
 
 def encoded(grid) -> bytes:
-    """The file of :func:`encode_unstructured` (its pieces joined)."""
-    return b"".join(encode_unstructured(grid))
+    """The file of :func:`encode_arrays` of a VTK grid (its pieces joined)."""
+    return b"".join(encode_arrays(arrays_of(grid)))
 
 
 def vtk_encoded(grid) -> bytes:
@@ -176,7 +176,7 @@ def test_vtk_encodes_what_numpy_does_not(grid, tmp_path):
     names.SetName("names")
     names.InsertNextValue("lv")
     grid.GetFieldData().AddArray(names)
-    assert encode_unstructured(grid) is None
+    assert encode_arrays(arrays_of(grid)) is None  # a string array: not in the numpy layout
     data = encode_vtk(grid, ".vtu", compression="none")
     assert b'Name="names"' in data and b"RangeMin" in data  # VTK's writer
     assert vtk_arrays(data, tmp_path / "s.vtu")["points"].shape == (grid.GetNumberOfPoints(), 3)

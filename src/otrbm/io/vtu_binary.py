@@ -72,12 +72,6 @@ def arrays_of(grid) -> GridArrays | None:
                       view.cell_data, view.field_data, active)
 
 
-def encode_unstructured(grid) -> list[bytes] | None:
-    """:func:`encode_arrays` of a ``vtkUnstructuredGrid``, or ``None`` where VTK must encode it."""
-    arrays = arrays_of(grid)
-    return None if arrays is None else encode_arrays(arrays)
-
-
 def _encodable(g: GridArrays) -> bool:
     named = [*g.point_data.values(), *g.cell_data.values(), *g.field_data.values(), g.points, g.cell_connectivity]
     return (all(np.asarray(a).dtype in VTU_TYPES and 1 <= np.ndim(a) <= 2 for a in named)
