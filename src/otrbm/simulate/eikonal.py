@@ -70,22 +70,27 @@ _CHUNK = 16_384  # tets per chunk of element-wise work: the temporaries stay in 
 BAND_EDGES = 1.5
 
 
-def metric_edge_lengths(points: np.ndarray, tets: np.ndarray, f: np.ndarray, v_l: float, v_t: float) -> np.ndarray:
+def metric_edge_lengths(points: np.ndarray, tets: np.ndarray, f: np.ndarray, v_l: float, v_t: float,
+                        out: np.ndarray | None = None) -> np.ndarray:
     """Squared travel times ``ℓ²`` (M, 6) in ms² of the six tet edges (order of ``TET_EDGES``).
 
-    ``ℓ² = |e|²/v_t² + (1/v_l² − 1/v_t²)(e·f)²`` for unit fibre ``f`` per tet.
+    ``ℓ² = |e|²/v_t² + (1/v_l² − 1/v_t²)(e·f)²`` for unit fibre ``f`` per tet. ``out``: an (M, 6) array
+    (or view) to write them into. Coordinates are gathered per component, (c, 4) per chunk of tets: 2x
+    faster than gathering (c, 3) rows (measured at 384 k tets).
     """
-    out = np.empty((len(tets), 6))
+    out = np.empty((len(tets), 6)) if out is None else out
     a, b = 1.0 / v_t**2, 1.0 / v_l**2 - 1.0 / v_t**2
+    cols = [points[:, k] for k in range(3)]
     for s in range(0, len(tets), _CHUNK):
         t = tets[s : s + _CHUNK]
+        X, Y, Z = (c[t] for c in cols)  # (c, 4) vertex coordinates
         ff = f[s : s + _CHUNK]
-        X = [points[t[:, k]] for k in range(4)]  # vertex coordinates (m, 3)
-        proj = [np.einsum("ij,ij->i", x, ff) for x in X]  # x·f
+        proj = X * ff[:, :1] + Y * ff[:, 1:2] + Z * ff[:, 2:]  # x·f per vertex
+        o = out[s : s + _CHUNK]
         for k, (i, j) in enumerate(TET_EDGES):
-            e = X[j] - X[i]
-            ef = proj[j] - proj[i]
-            out[s : s + _CHUNK, k] = a * np.einsum("ij,ij->i", e, e) + b * ef * ef
+            ex, ey, ez = X[:, j] - X[:, i], Y[:, j] - Y[:, i], Z[:, j] - Z[:, i]
+            ef = proj[:, j] - proj[:, i]
+            o[:, k] = a * (ex * ex + ey * ey + ez * ez) + b * (ef * ef)
     return out
 
 
@@ -218,13 +223,14 @@ class Eikonal(EPModel):
         n, m = mesh.n_points, mesh.n_tets
         idx = np.int32 if 4 * m < 2**31 - 1 else np.int64
         self._perm, tord = morton_order(mesh.points, mesh.tets)
-        rank = inverse(self._perm)
         self._tet_rank = inverse(tord)  # new index of each original tet
-        self._tets = rank.astype(idx)[mesh.tets[tord]]  # (M, 4) in the internal numbering
+        tets = mesh.tets[tord]  # in the internal order, the mesh's node numbers
         # per tet: ℓ² (ms²) of the six edges (TET_EDGES), then lower bounds of its four vertices' heights
         # over their opposite faces (ms; filled by the numba engine on its first run, 0 = no bound)
         self._LH = np.zeros((m, 10))
-        self._LH[:, :6] = metric_edge_lengths(mesh.points[self._perm], self._tets, f[tord], p.v_l, p.v_t)
+        metric_edge_lengths(mesh.points, tets, f[tord], p.v_l, p.v_t, out=self._LH[:, :6])
+        self._tets = inverse(self._perm).astype(idx)[tets]  # (M, 4) in the internal numbering
+        del tets
         self._heights = False
         # node -> tets incidence (CSR, each node's tets in increasing order): a counting sort in scipy
         flat = self._tets.reshape(-1)
