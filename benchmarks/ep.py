@@ -27,7 +27,8 @@ Targets on the 2-core development machine (issue 15, at ~80 k nodes): monodomain
 assembly, stability estimate and time loop), one numba eikonal solve ≤ 0.5 s (``numba_solve_target_s``),
 set-up plus one solve ≤ 0.5 s (``total_target_s``: the issue read strictly) and ≤ 2 s (the eikonal's
 ``target_s``, the earlier target). Writes
-``benchmarks/results/ep.json`` and prints it.
+``benchmarks/results/ep.json`` (printed) and ``ep.md`` (a table of the cases against their targets;
+``--markdown-only`` rewrites it from the JSON already there).
 
     python benchmarks/ep.py
     python benchmarks/ep.py --size 1.5 --t-end 50     # a quicker look
@@ -193,6 +194,51 @@ def calibrate(size: float, t_end: float) -> dict:
     }
 
 
+def _fmt(x, digits: int = 2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def markdown(report: dict) -> str:
+    """``ep.md``: the cases of ``report`` (``ep.json``) against their targets, and where the time goes."""
+    lines = ["# Electrophysiology speed (benchmarks/ep.py)", "",
+             f"{report['date']}; {report['machine']['cpu_count']} cores; {report['problem']}.", "",
+             "| case | nodes | engine | total s | target s | met | set-up s | run s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c in report["cases"]:
+        if "error" in c:
+            lines.append(f"| {c['case']} | failed: {c['error'].strip().splitlines()[-1]} |||||||")
+            continue
+        if c["case"].startswith("monodomain"):
+            sec = c["seconds"]
+            setup = sec["assembly"] + sec["stability"] + sec["solver_setup"]
+            lines.append(f"| {c['case']} ({c['simulated_ms']:g} ms, {c['steps']} steps, {c['ms_per_step']:.2f} ms/step)"
+                         f" | {c['nodes']} | {c['engine']} | {c['total_s']:.2f} | {c['target_s']:g} | "
+                         f"{'yes' if c['meets_target'] else 'no'} | {setup:.2f} | {sec['time_loop']:.2f} |")
+        else:
+            eng = c["engines"][c["default_engine"]]
+            name = c["case"] + (f" ({Path(c['mesh']).name})" if "mesh" in c else "")
+            lines.append(f"| {name}: set-up + one solve | {c['nodes']} | {c['default_engine']} | {c['total_s']:.3f} | "
+                         f"{c['total_target_s']:g} | {'yes' if c['meets_total_target'] else 'no'} | "
+                         f"{c['setup_s']:.3f} | {eng['solve_s']:.3f} |")
+    lines += ["", "Set-up: the monodomain's assembly + stability estimate + kernel load (numba's import and cached "
+              "kernels: `solver_setup`), the eikonal model's construction. Run: the monodomain's time loop, one "
+              "eikonal solve (median; numba's first call, with its import and compile or cache load, is apart). The "
+              "targets are the default engine's (issue 15); the numpy engine is the fallback without numba."]
+    cmp = report.get("monodomain_numba_vs_numpy") or {}
+    if cmp:
+        lines += ["", f"Monodomain engines: time loop {_fmt(cmp['time_loop_speedup'])}x faster with "
+                  f"{cmp['engines'][0]} than {cmp['engines'][1]}; activation maps identical to the bit: "
+                  f"{'yes' if cmp['identical_activation'] else 'no'}."]
+    for c in report["cases"]:
+        nv = c.get("numba_vs_numpy")
+        if nv:
+            lines += ["", f"Eikonal engines ({c['nodes']} nodes): numba {c['engines']['numba']['solve_s']:.3f} s, "
+                      f"numpy {c['engines']['numpy']['solve_s']:.3f} s ({nv['speedup']:.1f}x); activation within "
+                      f"{nv['max_abs_dT_ms']:.1e} ms (largest), the same nodes activated: "
+                      f"{'yes' if nv['same_activated'] else 'no'}."]
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", type=float, default=0.95, help="heart mesh size in mm (default 0.95: 81 k nodes)")
@@ -200,9 +246,14 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="eikonal solves per engine, the median is reported")
     ap.add_argument("--eikonal-mesh", action="append", default=[], metavar="FILE",
                     help="also time the eikonal on this mesh file (repeatable)")
+    ap.add_argument("--markdown-only", action="store_true",
+                    help="write ep.md from the ep.json already in benchmarks/results (no run)")
     ap.add_argument("--case", nargs=4, metavar=("CASE", "SIZE", "PARAMS", "PATH"), help=argparse.SUPPRESS)
     ap.add_argument("--prepare", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.markdown_only:
+        (RESULTS / "ep.md").write_text(markdown(json.loads((RESULTS / "ep.json").read_text())))
+        return
     if args.case:
         path = args.case[3] or None
         print(json.dumps(run_case(args.case[0], float(args.case[1]), json.loads(args.case[2]), args.repeat, path)))
@@ -255,6 +306,7 @@ def main() -> None:
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "ep.json").write_text(json.dumps(report, indent=2))
+    (RESULTS / "ep.md").write_text(markdown(report))
     print(json.dumps(report, indent=2))
 
 
