@@ -194,10 +194,6 @@ def calibrate(size: float, t_end: float) -> dict:
     }
 
 
-def _fmt(x, digits: int = 2) -> str:
-    return "-" if x is None else f"{x:.{digits}f}"
-
-
 def markdown(report: dict) -> str:
     """``ep.md``: the cases of ``report`` (``ep.json``) against their targets, and where the time goes."""
     lines = ["# Electrophysiology speed (benchmarks/ep.py)", "",
@@ -226,7 +222,7 @@ def markdown(report: dict) -> str:
               "targets are the default engine's (issue 15); the numpy engine is the fallback without numba."]
     cmp = report.get("monodomain_numba_vs_numpy") or {}
     if cmp:
-        lines += ["", f"Monodomain engines: time loop {_fmt(cmp['time_loop_speedup'])}x faster with "
+        lines += ["", f"Monodomain engines: time loop {cmp['time_loop_speedup']:.2f}x faster with "
                   f"{cmp['engines'][0]} than {cmp['engines'][1]}; activation maps identical to the bit: "
                   f"{'yes' if cmp['identical_activation'] else 'no'}."]
     for c in report["cases"]:
