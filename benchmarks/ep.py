@@ -202,7 +202,7 @@ def markdown(report: dict) -> str:
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in report["cases"]:
         if "error" in c:
-            lines.append(f"| {c['case']} | failed: {c['error'].strip().splitlines()[-1]} |||||||")
+            lines.append(f"| {c['case']} | failed: {(c['error'].strip().splitlines() or ['no message'])[-1]} |||||||")
             continue
         if c["case"].startswith("monodomain"):
             sec = c["seconds"]
