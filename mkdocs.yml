@@ -42,6 +42,7 @@ nav:
       - Mesh files: formats.md
       - Architecture: architecture.md
       - Past one machine (PETSc/MPI): petsc.md
+      - Speed and memory: performance.md
   - Methods: []
   - Reference:
       - Command line: cli.md
