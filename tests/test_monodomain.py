@@ -331,6 +331,29 @@ def test_cli_simulate_writes_activation(tmp_path, capsys):
     assert "no stimulus" in capsys.readouterr().err
 
 
+def test_cli_says_when_numba_is_missing_and_what_it_gains(tmp_path, capsys, monkeypatch):
+    import otrbm.simulate.eikonal as eikonal
+
+    m = box((24, 2, 2), (12.0, 1.0, 1.0))
+    m.point_data["fiber"] = np.tile([1.0, 0.0, 0.0], (m.n_points, 1))
+    src, out = tmp_path / "fibers.vtu", tmp_path / "act.vtu"
+    write_mesh(m, src)
+    summary = tmp_path / "s.json"
+    run = ["simulate", str(src), "--model", "eikonal", "--stimulus-tag", "x0", "-o", str(out),
+           "--summary", str(summary)]
+    monkeypatch.setattr(eikonal, "numba_available", lambda: False)  # the default install: numba not there
+    capsys.readouterr()
+    assert main(run) == 0
+    err = capsys.readouterr().err
+    assert "numba is not installed" in err and "pip install 'otrbm[fast]'" in err and "the eikonal about 4x" in err
+    assert json.loads(summary.read_text())["engine"] == "numpy"
+    assert main([*run, "-q"]) == 0
+    assert "numba" not in capsys.readouterr().err
+    monkeypatch.setattr(eikonal, "numba_available", lambda: True)
+    assert main(run) == 0
+    assert "numba" not in capsys.readouterr().err
+
+
 def test_the_engines_internal_numbering_is_invisible(tmp_path):
     # the engine renumbers nodes for locality (reverse Cuthill-McKee): the same mesh with its nodes shuffled gives
     # the same activation map, observed u and snapshots, node for node, to rounding (a missed mapping of the

@@ -50,11 +50,12 @@ def run(args, reporter) -> int:
     check_outputs([output(args.output, "folder", files=files)], [args.params])
     from ..rules import load_params
     from ..study.demo import DemoSettings, run_demo, write_demo
-    from .common import OutputSet
+    from .common import OutputSet, note_numpy_engine
 
     settings = DemoSettings(heart=args.heart, size=args.size, params=load_params(args.params),
                             pictures=not args.no_picture)
     out = Path(args.output)
+    note_numpy_engine(reporter, ["eikonal"])
     result = run_demo(settings, step=reporter.step)
     for w in result.warnings:
         reporter.warn(w)

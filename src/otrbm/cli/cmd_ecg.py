@@ -172,13 +172,14 @@ def run(args, reporter) -> int:
     electrodes = read_electrodes(args.electrodes)
     from ..simulate.run import mesh_fibers
     from ..viz.ecg import plot_ecg
-    from .common import OutputSet, plain
+    from .common import OutputSet, note_numpy_engine, plain
 
     params = ep_params(args)
     with reporter.step(f"reading {args.mesh}"):
         mesh = load_mesh(args.mesh, args.labels, args.surface)
     fibers, per_tet = mesh_fibers(mesh)
     stim, where = stimulus_site(args.stimulus, mesh, reporter)
+    note_numpy_engine(reporter, ["monodomain" if args.model == "ms" else "eikonal"])
     t0 = time.perf_counter()
     ecg, act, lf = simulate_ecg(mesh, fibers, per_tet, stim, params, args.model, args.dt_ecg, args.t_end, reporter,
                                 electrodes)

@@ -145,7 +145,7 @@ def run(args, reporter) -> int:
     from ..study.pacemap_output import map_mesh, render_map
     from ..study.pacemap_sites import candidate_sites
     from .cmd_ecg import ep_params, read_electrodes, site_fields, stimulus_site
-    from .common import OutputSet, load_mesh
+    from .common import OutputSet, load_mesh, note_numpy_engine
 
     params = ep_params(args)
     electrodes = read_electrodes(args.electrodes)
@@ -154,6 +154,7 @@ def run(args, reporter) -> int:
     fibers, per_tet = mesh_fibers(mesh)
     fields = site_fields(mesh, reporter)
     truth = stimulus_site(args.truth, mesh, reporter, fields)[0].point if args.truth else None
+    note_numpy_engine(reporter, ["eikonal"])
     t0 = time.perf_counter()
     grid = candidate_sites(mesh, fields, n=args.sites)
     reporter.info(f"{len(grid)} candidates ({', '.join(f'{c} {n}' for c, n in grid.info['candidates'].items())}), "

@@ -18,6 +18,7 @@ from .common import (
     check_tag_names,
     label_spec_file,
     load_mesh,
+    note_numpy_engine,
     output,
     plain,
     require_mm,
@@ -150,6 +151,7 @@ def _run(args, reporter) -> int:
     landed = resolve(stimuli, mesh, params)  # before any long computation: a far point fails here
     for s in landed:
         reporter.note(s.landing(mesh.points))
+    note_numpy_engine(reporter, ["monodomain" if args.model == "ms" else "eikonal"])
     with OutputSet() as outs:
         t0 = time.perf_counter()
         if args.model == "ms":

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 from ..errors import ParameterError
-from .common import add_common
+from .common import add_common, note_numpy_engine
 
 
 def register(sub) -> None:
@@ -126,6 +126,7 @@ def run(args, reporter) -> int:
             reporter.warn(f"case {rec.get('heart')}/{rec.get('method')}/{rec.get('site')} failed: {rec['error']}")
         reporter.progress("cases", done / max(total, 1), f"{done}/{total}")
 
+    note_numpy_engine(reporter, spec.models)
     res = run_study(spec, out, progress=progress)
     write_summary(out, res.records, spec, res.seconds)
     if not args.quiet:

@@ -250,6 +250,23 @@ def with_backend(args, command: str, work) -> int:
         return work() if root else 0
 
 
+#: what numba's engines gain over the numpy ones (``benchmarks/results/ep.md``, 81 k nodes: eikonal solve 4.5x,
+#: monodomain time loop 2.2x)
+NUMBA_GAIN = {"eikonal": "about 4x", "monodomain": "about 2x"}
+
+
+def note_numpy_engine(reporter, models: Iterable[str]) -> None:
+    """Tell the user (unless ``--quiet``) when numba is missing, so that ``models`` (``eikonal``, ``monodomain``) run
+    on their numpy engines, and what installing it gains."""
+    from ..simulate.eikonal import numba_available
+
+    if numba_available():
+        return
+    gains = " and ".join(f"the {m} {NUMBA_GAIN[m]}" for m in dict.fromkeys(models))
+    reporter.note(f"numba is not installed, so the numpy engine runs: pip install 'otrbm[fast]' makes {gains} "
+                  "faster, with the same activation times")
+
+
 def require_tags(mesh, names: Iterable[str], why: str = "") -> None:
     """Raise :class:`LabelError` naming every tag of ``names`` that is missing or empty (:meth:`Mesh.require`)."""
     mesh.require(*names, why=why)
