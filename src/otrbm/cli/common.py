@@ -264,7 +264,7 @@ def note_numpy_engine(reporter, models: Iterable[str]) -> None:
         return
     gains = " and ".join(f"the {m} {NUMBA_GAIN[m]}" for m in dict.fromkeys(models))
     reporter.note(f"numba is not installed, so the numpy engine runs: pip install 'otrbm[fast]' makes {gains} "
-                  "faster, with the same activation times")
+                  "faster, with the same activation times (within 1e-6 ms)")
 
 
 def require_tags(mesh, names: Iterable[str], why: str = "") -> None:
