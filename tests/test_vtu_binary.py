@@ -12,7 +12,7 @@ from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 from otrbm.errors import MeshFormatError
 from otrbm.io import read_mesh, write_mesh
 from otrbm.io.vtk import encode_vtk
-from otrbm.io.vtu_binary import arrays_of, base64_block, decode_unstructured, encode_arrays
+from otrbm.io.vtu_binary import DamagedArrayError, arrays_of, base64_block, decode_unstructured, encode_arrays
 from otrbm.mesh.interop import to_vtk
 from otrbm.meshing.shapes import box
 
@@ -144,6 +144,24 @@ def test_other_layouts_are_left_to_vtk(tmp_path):
     with pytest.raises(MeshFormatError, match="damaged.vtu"):  # VTK's reader refuses it, with the file named
         read_mesh(tmp_path / "damaged.vtu")
     assert decode_unstructured(good) is not None
+
+
+@pytest.mark.parametrize("junk", [b"!", b"\x00"])
+def test_bytes_that_are_not_base64_are_an_error_not_numbers(tmp_path, junk):
+    # a block overwritten by a disk or transfer error: VTK's reader would decode it into wrong values, silently
+    m = box(3, 1.0)
+    m.point_data["fiber"] = np.random.default_rng(1).normal(size=(m.n_points, 3))
+    write_mesh(m, tmp_path / "good.vtu")
+    good = (tmp_path / "good.vtu").read_bytes()
+    text = good.index(b"\n", good.index(b'Name="fiber"')) + 20  # inside the fibre array's base64 text
+    bad = good[:text] + junk * 40 + good[text + 40:]
+    with pytest.raises(DamagedArrayError, match=f"'fiber' array holds a byte that is not base64 .* at byte {text} "):
+        decode_unstructured(bad)
+    (tmp_path / "bad.vtu").write_bytes(bad)
+    with pytest.raises(MeshFormatError, match="bad.vtu: the file is damaged: the 'fiber' array .*write or copy it"):
+        read_mesh(tmp_path / "bad.vtu")
+    spaced = good[:text] + b"\n  " + good[text:]  # whitespace inside a stream is not damage
+    assert np.array_equal(decode_unstructured(spaced).point_data["fiber"], m.point_data["fiber"])
 
 
 def test_files_read_back_by_otrbm_meshio_and_pyvista(tmp_path):

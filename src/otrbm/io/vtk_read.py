@@ -139,7 +139,7 @@ def decoded_arrays(path: PathLike):
     """The arrays (:class:`~otrbm.mesh.vtk_grid.GridArrays`) of a ``.vtu`` file in the uncompressed inline
     binary layout, decoded with numpy (:func:`~otrbm.io.vtu_binary.decode_unstructured`; no VTK import), or
     ``None``: another layout, no points, or not a readable file (VTK's reader then reads it, or says why not)."""
-    from .vtu_binary import decode_unstructured, maybe_inline_binary
+    from .vtu_binary import DamagedArrayError, decode_unstructured, maybe_inline_binary
 
     path = Path(path)
     if path.suffix.lower() != ".vtu" or not path.is_file():
@@ -149,7 +149,11 @@ def decoded_arrays(path: PathLike):
             return None
         fh.seek(0)
         data = fh.read()
-    arrays = decode_unstructured(data)
+    try:
+        arrays = decode_unstructured(data)
+    except DamagedArrayError as e:
+        raise MeshFormatError(f"{path}: the file is damaged: {e}. Fix: write or copy it again (a disk or transfer "
+                              "error; VTK's reader would take such bytes as numbers)") from None
     return arrays if arrays is not None and arrays.n_points > 0 else None
 
 

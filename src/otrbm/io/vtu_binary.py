@@ -119,6 +119,13 @@ _ATTR = re.compile(rb"""([A-Za-z_][\w.-]*)\s*=\s*(?:"([^"]*)"|'([^']*)')""")
 _ENTITIES = {"&quot;": '"', "&apos;": "'"}
 _NUMPY_TYPES = {n: t for t, n in VTU_TYPES.items()}
 _HEADERS = {"UInt32": np.dtype(np.uint32), "UInt64": np.dtype(np.uint64)}
+#: a byte no base64 stream holds (whitespace aside)
+_NOT_BASE64 = re.compile(rb"[^A-Za-z0-9+/=\s]")
+
+
+class DamagedArrayError(ValueError):
+    """A ``DataArray``'s base64 text holds bytes base64 does not have, so that its data is short of its byte count:
+    the file is damaged. (VTK's reader would decode such bytes into wrong values without a word.)"""
 
 
 def _attributes(text: bytes) -> dict[str, str]:
@@ -148,15 +155,20 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     dtype = _NUMPY_TYPES.get(attrs.get("type", ""))
     if end < 0 or dtype is None or attrs.get("format") != "binary" or "offset" in attrs:
         return None
-    text_end = data.find(b"<", start, end)  # VTK puts information keys after the data
+    stop = data.find(b"<", start, end)  # VTK puts information keys after the data
+    stop = end if stop < 0 else stop
     try:
-        raw = binascii.a2b_base64(memoryview(data)[start : end if text_end < 0 else text_end])
-    except binascii.Error:  # a damaged stream: VTK's reader says what is wrong
-        return None
-    if len(raw) < header.itemsize:
-        return None
-    count = int(np.frombuffer(raw, header, 1)[0])
-    if count != len(raw) - header.itemsize or count % dtype.itemsize:
+        raw = binascii.a2b_base64(memoryview(data)[start:stop])
+    except binascii.Error:  # not a whole stream
+        raw = b""
+    whole = len(raw) >= header.itemsize
+    count = int(np.frombuffer(raw, header, 1)[0]) if whole else -1
+    if not whole or count != len(raw) - header.itemsize or count % dtype.itemsize:
+        # VTK's reader then reads it and says what is wrong, except for bytes base64 has not: it decodes them into
+        # wrong values, so they are an error here
+        if (bad := _NOT_BASE64.search(data, start, stop)) is not None:
+            raise DamagedArrayError(f"the {attrs.get('Name', '')!r} array holds a byte that is not base64 "
+                               f"({bytes(data[bad.start():bad.start() + 1])!r} at byte {bad.start()} of the file)")
         return None
     values = np.frombuffer(raw, dtype, offset=header.itemsize).copy()  # writeable, owned: VTK may keep it
     k = _count(attrs, "NumberOfComponents", 1)
@@ -169,6 +181,7 @@ def decode_unstructured(data: bytes) -> GridArrays | None:  # long: one pass ove
     """The grid's arrays from the bytes of a ``.vtu`` file in the layout :func:`encode_arrays` writes (any
     writer's: uncompressed, inline binary, one piece, native byte order), or ``None`` for any other file
     (compressed, appended, ASCII, polyhedra, truncated...), which VTK's reader then reads. No VTK import.
+    Raises :class:`DamagedArrayError` for an array whose base64 text holds other bytes (a damaged file).
 
     Every array's byte count is checked against its data, and the point and cell counts and every point and cell
     array's length against the piece's.
