@@ -249,6 +249,12 @@ ROWS: list[Row] = [
         setup=(("junk", "g.vtu"),)),
     Row("truncated-vtu", "the first half of a .vtu", ("info", "t.vtu"), 2, "t.vtu: not a readable VTK mesh",
         setup=(("truncate", "heart.vtu", "t.vtu"),)),
+    Row("damaged-vtu", "a .vtu whose fibre array holds a block of NUL bytes (a disk error)",
+        EIK[:1] + ("d.vtu",) + EIK[2:] + ("-o", "a.vtu"), 2, "d.vtu: the file is damaged: the 'fiber' array holds a "
+        "byte that is not base64", setup=(("damage", "fibers.vtu", "d.vtu", "fiber", b"\x00"),)),
+    Row("input-is-cwd", "the input mesh is the working folder", ("fibers", ".", "-o", "out.vtu"), 2,
+        "mesh . is a folder, not a file. Fix: give a file inside it (e.g. mesh.vtu)"),
+    Row("input-is-root", "the input mesh is /", ("check", "/"), 2, "mesh / is a folder, not a file"),
     Row("truncated-vtk", "the first half of a legacy .vtk", ("info", "t.vtk"), 2, "the file is truncated",
         setup=(("convert", "t0.vtk"), ("truncate", "t0.vtk", "t.vtk"), ("remove", "t0.vtk"))),
     Row("garbage-msh", "random bytes named .msh", ("info", "g.msh"), 2, "g.msh: not a Gmsh mesh file",

@@ -68,6 +68,10 @@ def setup_step(step: tuple, cwd: Path, shared: Path) -> None:
     elif kind == "truncate":
         data = _src(cwd, shared, args[0]).read_bytes()
         (cwd / args[1]).write_bytes(data[: len(data) // 2])
+    elif kind == "damage":  # a block of ``args[3]`` bytes inside array ``args[2]``'s base64 (a disk or transfer error)
+        data = _src(cwd, shared, args[0]).read_bytes()
+        at = data.index(b"\n", data.index(f'Name="{args[2]}"'.encode())) + 20
+        (cwd / args[1]).write_bytes(data[:at] + args[3] * 40 + data[at + 40:])
     elif kind == "nan_pts":
         lines = (cwd / args[0]).read_text().split("\n")
         lines[1] = "nan nan nan"

@@ -115,7 +115,9 @@ def check_input(spec: str | os.PathLike | None, what: str = "input file") -> Non
     name = shown(path)
     try:
         if path.is_dir():
-            raise MeshFormatError(f"{what} {name} is a folder, not a file. Fix: give a file (e.g. {name}/mesh.vtu)")
+            meshy = "mesh" in what or what in ("input", "surface file")
+            example = f" (e.g. {shown(path / 'mesh.vtu')})" if meshy else ""
+            raise MeshFormatError(f"{what} {name} is a folder, not a file. Fix: give a file inside it{example}")
         if not path.exists() and path.suffix == "" and path.with_name(path.name + ".pts").is_file():
             path = path.with_name(path.name + ".pts")  # an openCARP base name
         if not path.exists():

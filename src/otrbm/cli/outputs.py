@@ -150,7 +150,7 @@ def input_files(spec: str | os.PathLike | None) -> list[Path]:
         return []
     path = Path(spec)
     files = [path]
-    if path.suffix.lower() in (".pts", ".elem", ".lon", ".carp", ""):
+    if path.name and path.suffix.lower() in (".pts", ".elem", ".lon", ".carp", ""):  # "." or "/" is no base name
         base = path.with_suffix("") if path.suffix else path
         files += [base.with_name(base.name + s) for s in CARP_FILES]
     return files
