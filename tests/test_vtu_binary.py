@@ -3,6 +3,8 @@ meshio and pyvista; VTK encodes what it does not take."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from vtkmodules.util.numpy_support import vtk_to_numpy
@@ -11,8 +13,9 @@ from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
 from otrbm.errors import MeshFormatError
 from otrbm.io import read_mesh, write_mesh
+from otrbm.io.surfaces import read_mesh_or_surface
 from otrbm.io.vtk import encode_vtk
-from otrbm.io.vtu_binary import DamagedArrayError, arrays_of, base64_block, decode_unstructured, encode_arrays
+from otrbm.io.vtu_binary import arrays_of, base64_block, decode_unstructured, encode_arrays, foreign_bytes
 from otrbm.mesh.interop import to_vtk
 from otrbm.meshing.shapes import box
 
@@ -155,13 +158,27 @@ def test_bytes_that_are_not_base64_are_an_error_not_numbers(tmp_path, junk):
     good = (tmp_path / "good.vtu").read_bytes()
     text = good.index(b"\n", good.index(b'Name="fiber"')) + 20  # inside the fibre array's base64 text
     bad = good[:text] + junk * 40 + good[text + 40:]
-    with pytest.raises(DamagedArrayError, match=f"'fiber' array holds a byte that is not base64 .* at byte {text} "):
-        decode_unstructured(bad)
+    assert decode_unstructured(bad) is None  # its data falls short of its byte count
+    assert re.match(f"the 'fiber' array holds a byte that is not base64 .* at byte {text} ", foreign_bytes(bad))
     (tmp_path / "bad.vtu").write_bytes(bad)
     with pytest.raises(MeshFormatError, match="bad.vtu: the file is damaged: the 'fiber' array .*write or copy it"):
         read_mesh(tmp_path / "bad.vtu")
     spaced = good[:text] + b"\n  " + good[text:]  # whitespace inside a stream is not damage
+    assert foreign_bytes(spaced) is None and foreign_bytes(good) is None
     assert np.array_equal(decode_unstructured(spaced).point_data["fiber"], m.point_data["fiber"])
+    # a surface (.vtp, which VTK's reader reads) is checked the same way
+    from vtkmodules.vtkFiltersGeometry import vtkGeometryFilter
+
+    surface = vtkGeometryFilter()
+    surface.SetInputData(to_vtk(m))
+    surface.Update()
+    data = encode_vtk(surface.GetOutput(), ".vtp", compression="none")
+    at = data.index(b"\n", data.index(b'format="binary"')) + 20
+    (tmp_path / "s.vtp").write_bytes(data[:at] + junk * 40 + data[at + 40:])
+    with pytest.raises(MeshFormatError, match="s.vtp: the file is damaged: the .* array holds a byte that is not"):
+        read_mesh_or_surface(tmp_path / "s.vtp")
+    (tmp_path / "s.vtp").write_bytes(data)
+    assert len(read_mesh_or_surface(tmp_path / "s.vtp")[1]) > 0
 
 
 def test_files_read_back_by_otrbm_meshio_and_pyvista(tmp_path):

@@ -100,6 +100,8 @@ def read_dataset(path: PathLike, expected: str = "VTK mesh", wrap: bool = True, 
         if out is not None:
             check_complete(out, path)
             return out if not wrap else _wrap(out)
+    if suffix in (".vtu", ".vtp"):
+        refuse_foreign_bytes(path)
     info = scan_file(path) if suffix == ".vtk" else None
     module, name = readers[suffix]
     reader = getattr(importlib.import_module(f"vtkmodules.{module}"), name)()
@@ -139,7 +141,7 @@ def decoded_arrays(path: PathLike):
     """The arrays (:class:`~otrbm.mesh.vtk_grid.GridArrays`) of a ``.vtu`` file in the uncompressed inline
     binary layout, decoded with numpy (:func:`~otrbm.io.vtu_binary.decode_unstructured`; no VTK import), or
     ``None``: another layout, no points, or not a readable file (VTK's reader then reads it, or says why not)."""
-    from .vtu_binary import DamagedArrayError, decode_unstructured, maybe_inline_binary
+    from .vtu_binary import decode_unstructured, maybe_inline_binary
 
     path = Path(path)
     if path.suffix.lower() != ".vtu" or not path.is_file():
@@ -149,12 +151,24 @@ def decoded_arrays(path: PathLike):
             return None
         fh.seek(0)
         data = fh.read()
-    try:
-        arrays = decode_unstructured(data)
-    except DamagedArrayError as e:
-        raise MeshFormatError(f"{path}: the file is damaged: {e}. Fix: write or copy it again (a disk or transfer "
-                              "error; VTK's reader would take such bytes as numbers)") from None
+    arrays = decode_unstructured(data)
     return arrays if arrays is not None and arrays.n_points > 0 else None
+
+
+def refuse_foreign_bytes(path: Path) -> None:
+    """Raise :class:`MeshFormatError` when an uncompressed inline binary VTK XML file (``.vtu``, ``.vtp``) holds
+    bytes that are not base64 in an array (:func:`~otrbm.io.vtu_binary.foreign_bytes`), before VTK's reader
+    would take them as numbers. (Compressed arrays carry zlib's checksum; appended raw data has no such test.)"""
+    from .vtu_binary import foreign_bytes, maybe_inline_binary
+
+    with path.open("rb") as fh:
+        if not maybe_inline_binary(fh.read(4096)):
+            return
+        fh.seek(0)
+        where = foreign_bytes(fh.read())
+    if where is not None:
+        raise MeshFormatError(f"{path}: the file is damaged: {where}. Fix: write or copy it again (a disk or "
+                              "transfer error; VTK's reader would take such bytes as numbers)")
 
 
 def check_complete(out, path: PathLike, info: LegacyInfo | None = None) -> None:

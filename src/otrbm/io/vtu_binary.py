@@ -121,11 +121,7 @@ _NUMPY_TYPES = {n: t for t, n in VTU_TYPES.items()}
 _HEADERS = {"UInt32": np.dtype(np.uint32), "UInt64": np.dtype(np.uint64)}
 #: a byte no base64 stream holds (whitespace aside)
 _NOT_BASE64 = re.compile(rb"[^A-Za-z0-9+/=\s]")
-
-
-class DamagedArrayError(ValueError):
-    """A ``DataArray``'s base64 text holds bytes base64 does not have, so that its data is short of its byte count:
-    the file is damaged. (VTK's reader would decode such bytes into wrong values without a word.)"""
+_DATA_ARRAY = re.compile(rb"<DataArray\b([^>]*)>")
 
 
 def _attributes(text: bytes) -> dict[str, str]:
@@ -164,11 +160,6 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     whole = len(raw) >= header.itemsize
     count = int(np.frombuffer(raw, header, 1)[0]) if whole else -1
     if not whole or count != len(raw) - header.itemsize or count % dtype.itemsize:
-        # VTK's reader then reads it and says what is wrong, except for bytes base64 has not: it decodes them into
-        # wrong values, so they are an error here
-        if (bad := _NOT_BASE64.search(data, start, stop)) is not None:
-            raise DamagedArrayError(f"the {attrs.get('Name', '')!r} array holds a byte that is not base64 "
-                               f"({bytes(data[bad.start():bad.start() + 1])!r} at byte {bad.start()} of the file)")
         return None
     values = np.frombuffer(raw, dtype, offset=header.itemsize).copy()  # writeable, owned: VTK may keep it
     k = _count(attrs, "NumberOfComponents", 1)
@@ -177,11 +168,29 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     return (values.reshape(-1, k) if k > 1 else values), end + len(b"</DataArray>")
 
 
+def foreign_bytes(data: bytes) -> str | None:
+    """Where the base64 text of an inline binary ``DataArray`` of a VTK XML file holds a byte that base64 does not
+    have (a block overwritten by a disk or transfer error), said in words; ``None`` where none does.
+
+    VTK's reader decodes such bytes into numbers without a word (200 bytes of ``!`` in the ``alpha`` array of a
+    4.9 k-node fibre file: 1332 wrong values); :func:`decode_unstructured` refuses the array (its data falls short
+    of its byte count) and leaves it to VTK's reader, so readers check with this first."""
+    for m in _DATA_ARRAY.finditer(data):
+        attrs = _attributes(m.group(1))
+        if attrs.get("format") != "binary" or "offset" in attrs or m.group(1).rstrip().endswith(b"/"):
+            continue
+        start = m.end()
+        stop = data.find(b"<", start)
+        if (bad := _NOT_BASE64.search(data, start, len(data) if stop < 0 else stop)) is not None:
+            return (f"the {attrs.get('Name', '')!r} array holds a byte that is not base64 "
+                    f"({bytes(data[bad.start():bad.start() + 1])!r} at byte {bad.start()} of the file)")
+    return None
+
+
 def decode_unstructured(data: bytes) -> GridArrays | None:  # long: one pass over the file's elements
     """The grid's arrays from the bytes of a ``.vtu`` file in the layout :func:`encode_arrays` writes (any
     writer's: uncompressed, inline binary, one piece, native byte order), or ``None`` for any other file
     (compressed, appended, ASCII, polyhedra, truncated...), which VTK's reader then reads. No VTK import.
-    Raises :class:`DamagedArrayError` for an array whose base64 text holds other bytes (a damaged file).
 
     Every array's byte count is checked against its data, and the point and cell counts and every point and cell
     array's length against the piece's.
