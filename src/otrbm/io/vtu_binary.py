@@ -151,15 +151,15 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     dtype = _NUMPY_TYPES.get(attrs.get("type", ""))
     if end < 0 or dtype is None or attrs.get("format") != "binary" or "offset" in attrs:
         return None
-    stop = data.find(b"<", start, end)  # VTK puts information keys after the data
-    stop = end if stop < 0 else stop
+    text_end = data.find(b"<", start, end)  # VTK puts information keys after the data
     try:
-        raw = binascii.a2b_base64(memoryview(data)[start:stop])
-    except binascii.Error:  # not a whole stream
-        raw = b""
-    whole = len(raw) >= header.itemsize
-    count = int(np.frombuffer(raw, header, 1)[0]) if whole else -1
-    if not whole or count != len(raw) - header.itemsize or count % dtype.itemsize:
+        raw = binascii.a2b_base64(memoryview(data)[start : end if text_end < 0 else text_end])
+    except binascii.Error:  # a damaged stream: VTK's reader says what is wrong (foreign bytes are checked first)
+        return None
+    if len(raw) < header.itemsize:
+        return None
+    count = int(np.frombuffer(raw, header, 1)[0])
+    if count != len(raw) - header.itemsize or count % dtype.itemsize:
         return None
     values = np.frombuffer(raw, dtype, offset=header.itemsize).copy()  # writeable, owned: VTK may keep it
     k = _count(attrs, "NumberOfComponents", 1)
