@@ -154,7 +154,7 @@ def _decode_array(data: bytes, start: int, attrs: dict, header: np.dtype) -> tup
     text_end = data.find(b"<", start, end)  # VTK puts information keys after the data
     try:
         raw = binascii.a2b_base64(memoryview(data)[start : end if text_end < 0 else text_end])
-    except binascii.Error:  # a damaged stream: VTK's reader says what is wrong (foreign bytes are checked first)
+    except binascii.Error:  # a damaged stream: VTK's reader says what (foreign bytes: refuse_foreign_bytes, before it)
         return None
     if len(raw) < header.itemsize:
         return None
