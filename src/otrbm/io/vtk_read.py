@@ -141,32 +141,35 @@ def decoded_arrays(path: PathLike):
     """The arrays (:class:`~otrbm.mesh.vtk_grid.GridArrays`) of a ``.vtu`` file in the uncompressed inline
     binary layout, decoded with numpy (:func:`~otrbm.io.vtu_binary.decode_unstructured`; no VTK import), or
     ``None``: another layout, no points, or not a readable file (VTK's reader then reads it, or says why not)."""
-    from .vtu_binary import decode_unstructured, maybe_inline_binary
+    from .vtu_binary import decode_unstructured
 
     path = Path(path)
-    if path.suffix.lower() != ".vtu" or not path.is_file():
+    if path.suffix.lower() != ".vtu" or not path.is_file() or (data := _inline_binary_bytes(path)) is None:
         return None
+    arrays = decode_unstructured(data)
+    return arrays if arrays is not None and arrays.n_points > 0 else None
+
+
+def _inline_binary_bytes(path: Path) -> bytes | None:
+    """The bytes of a VTK XML file that may be uncompressed inline binary (its head says so:
+    :func:`~otrbm.io.vtu_binary.maybe_inline_binary`), else ``None`` without reading the rest."""
+    from .vtu_binary import maybe_inline_binary
+
     with path.open("rb") as fh:
         if not maybe_inline_binary(fh.read(4096)):
             return None
         fh.seek(0)
-        data = fh.read()
-    arrays = decode_unstructured(data)
-    return arrays if arrays is not None and arrays.n_points > 0 else None
+        return fh.read()
 
 
 def refuse_foreign_bytes(path: Path) -> None:
     """Raise :class:`MeshFormatError` when an uncompressed inline binary VTK XML file (``.vtu``, ``.vtp``) holds
     bytes that are not base64 in an array (:func:`~otrbm.io.vtu_binary.foreign_bytes`), before VTK's reader
     would take them as numbers. (Compressed arrays carry zlib's checksum; appended raw data has no such test.)"""
-    from .vtu_binary import foreign_bytes, maybe_inline_binary
+    from .vtu_binary import foreign_bytes
 
-    with path.open("rb") as fh:
-        if not maybe_inline_binary(fh.read(4096)):
-            return
-        fh.seek(0)
-        where = foreign_bytes(fh.read())
-    if where is not None:
+    data = _inline_binary_bytes(path)
+    if data is not None and (where := foreign_bytes(data)) is not None:
         raise MeshFormatError(f"{path}: the file is damaged: {where}. Fix: write or copy it again (a disk or "
                               "transfer error; VTK's reader would take such bytes as numbers)")
 
